@@ -1,0 +1,1 @@
+"""The ``needle`` command: verbs that parse, call needle_core or the ROS graph, and print."""

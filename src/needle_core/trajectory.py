@@ -1,0 +1,475 @@
+"""Joint-space trajectories: rest-to-rest cubics, clamped splines and Hermite knots.
+
+Every trajectory here is piecewise cubic in time, so all of them answer the same
+questions: ``sample(t_s)`` (positions, velocities, accelerations) and
+``segment_coefficients()`` (breakpoints and local-time polynomial coefficients),
+which the limit checker and the step-time solver use to find extrema and
+crossings analytically instead of by sampling.
+
+The rest-to-rest cubic is Eq 3.6-3.7 (Appendix A):
+
+    q(t) = q0 + 3 (qf - q0) t^2 / tf^2 - 2 (qf - q0) t^3 / tf^3.
+
+``HermiteTrajectory`` follows ros2_control's JointTrajectory convention for
+points carrying positions and velocities: each segment is the cubic Hermite
+polynomial through its end positions and velocities.
+
+Sampling outside ``[t0, tf]`` clamps: the position holds the end value and the
+velocity and acceleration are zero (the trajectory has finished or not begun).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import NamedTuple, Protocol, Sequence
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+from scipy.interpolate import CubicSpline
+
+from .errors import TrajectoryError
+
+__all__ = [
+    "TrajSample",
+    "Trajectory",
+    "PiecewiseCubic",
+    "RestToRestCubic",
+    "HermiteTrajectory",
+    "LimitViolation",
+    "rest_to_rest",
+    "clamped_spline",
+    "splice",
+    "check_limits",
+    "THESIS_EQ_3_8_QF",
+    "THESIS_EQ_3_8_TF_S",
+    "PrintedCubic",
+    "thesis_eq_3_8",
+    "thesis_eq_3_8_literal",
+]
+
+F64 = NDArray[np.float64]
+
+
+class TrajSample(NamedTuple):
+    """Joint state at the sampled times.
+
+    Each field has shape (T, n) for an array of T times and (n,) for a scalar
+    time; units are the joints' (m for insertion, rad for revolute joints),
+    per second and per second squared.
+    """
+
+    q: F64
+    qd: F64
+    qdd: F64
+
+
+class Trajectory(Protocol):
+    """What every joint trajectory answers."""
+
+    @property
+    def t0_s(self) -> float: ...
+
+    @property
+    def tf_s(self) -> float: ...
+
+    @property
+    def n_joints(self) -> int: ...
+
+    def sample(self, t_s: ArrayLike) -> TrajSample: ...
+
+    def segment_coefficients(self) -> tuple[F64, F64]: ...
+
+
+def _finite(arr: F64, field: str) -> F64:
+    if not np.all(np.isfinite(arr)):
+        raise TrajectoryError(f"{field}: every value must be finite, got {arr.tolist()!r}")
+    return arr
+
+
+class PiecewiseCubic:
+    """A piecewise cubic in time, one polynomial per segment and joint.
+
+    Parameters
+    ----------
+    breaks_s : array_like, shape (K,)
+        Strictly increasing segment boundaries (s), K >= 2.
+    coeffs : array_like, shape (K - 1, 4, n)
+        ``coeffs[s, j, i]`` is a_j of joint i on segment s, in local time
+        ``tau = t - breaks_s[s]``: q = a0 + a1 tau + a2 tau^2 + a3 tau^3.
+    """
+
+    def __init__(self, breaks_s: ArrayLike, coeffs: ArrayLike) -> None:
+        b = _finite(np.asarray(breaks_s, dtype=np.float64).reshape(-1), "t_s")
+        c = _finite(np.asarray(coeffs, dtype=np.float64), "coefficients")
+        if b.shape[0] < 2:
+            raise TrajectoryError(f"t_s: need at least 2 knots, got {b.shape[0]}")
+        if np.any(np.diff(b) <= 0.0):
+            raise TrajectoryError(f"t_s: knot times must be strictly increasing, got {b.tolist()!r}")
+        if c.ndim != 3 or c.shape[0] != b.shape[0] - 1 or c.shape[1] != 4:
+            raise TrajectoryError(f"coefficients: expected shape ({b.shape[0] - 1}, 4, n), got {c.shape}")
+        self._breaks = b
+        self._coeffs = c
+
+    @property
+    def t0_s(self) -> float:
+        return float(self._breaks[0])
+
+    @property
+    def tf_s(self) -> float:
+        return float(self._breaks[-1])
+
+    @property
+    def n_joints(self) -> int:
+        return int(self._coeffs.shape[2])
+
+    def segment_coefficients(self) -> tuple[F64, F64]:
+        """Breakpoints (K,) s and coefficients (K - 1, 4, n), a0..a3 in local time."""
+        return self._breaks.copy(), self._coeffs.copy()
+
+    def sample(self, t_s: ArrayLike) -> TrajSample:
+        """Positions, velocities and accelerations at ``t_s`` (scalar or shape (T,))."""
+        t = np.asarray(t_s, dtype=np.float64)
+        scalar = t.ndim == 0
+        t1 = _finite(t.reshape(-1), "t_s")
+        b, c = self._breaks, self._coeffs
+        tc = np.clip(t1, b[0], b[-1])
+        seg = np.clip(np.searchsorted(b, tc, side="right") - 1, 0, b.shape[0] - 2)
+        tau = (tc - b[seg])[:, None]
+        a0, a1, a2, a3 = (c[seg, j, :] for j in range(4))
+        q = a0 + tau * (a1 + tau * (a2 + tau * a3))
+        qd = a1 + tau * (2.0 * a2 + 3.0 * tau * a3)
+        qdd = 2.0 * a2 + 6.0 * tau * a3
+        outside = ((t1 < b[0]) | (t1 > b[-1]))[:, None]
+        qd = np.where(outside, 0.0, qd)
+        qdd = np.where(outside, 0.0, qdd)
+        if scalar:
+            return TrajSample(q[0], qd[0], qdd[0])
+        return TrajSample(q, qd, qdd)
+
+
+@dataclass(frozen=True)
+class RestToRestCubic:
+    """Eq 3.7: one cubic per joint from rest at ``q0`` (t = 0) to rest at ``qf`` (t = tf).
+
+    Attributes
+    ----------
+    q0, qf : ndarray, shape (n,)
+        Start and end positions (m, rad).
+    tf_s : float
+        Duration (s), > 0.
+    """
+
+    q0: F64
+    qf: F64
+    tf_s: float
+
+    @property
+    def t0_s(self) -> float:
+        return 0.0
+
+    @property
+    def n_joints(self) -> int:
+        return int(self.qf.shape[0])
+
+    @property
+    def a2(self) -> F64:
+        """Quadratic coefficients 3 (qf - q0) / tf^2, shape (n,)."""
+        return 3.0 * (self.qf - self.q0) / self.tf_s**2
+
+    @property
+    def a3(self) -> F64:
+        """Cubic coefficients -2 (qf - q0) / tf^3, shape (n,)."""
+        return -2.0 * (self.qf - self.q0) / self.tf_s**3
+
+    def segment_coefficients(self) -> tuple[F64, F64]:
+        zero = np.zeros_like(self.q0)
+        coeffs = np.stack((self.q0, zero, self.a2, self.a3))[None, :, :]
+        return np.array([0.0, self.tf_s]), coeffs
+
+    def sample(self, t_s: ArrayLike) -> TrajSample:
+        """Closed-form q, qd, qdd at ``t_s`` (scalar or shape (T,)), clamped to [0, tf]."""
+        t = np.asarray(t_s, dtype=np.float64)
+        scalar = t.ndim == 0
+        t1 = _finite(t.reshape(-1), "t_s")
+        s = (np.clip(t1, 0.0, self.tf_s) / self.tf_s)[:, None]
+        d = (self.qf - self.q0)[None, :]
+        inside = ((t1 >= 0.0) & (t1 <= self.tf_s))[:, None]
+        q = self.q0 + d * s * s * (3.0 - 2.0 * s)
+        qd = np.where(inside, d * 6.0 * s * (1.0 - s) / self.tf_s, 0.0)
+        qdd = np.where(inside, d * 6.0 * (1.0 - 2.0 * s) / self.tf_s**2, 0.0)
+        if scalar:
+            return TrajSample(q[0], qd[0], qdd[0])
+        return TrajSample(q, qd, qdd)
+
+
+def rest_to_rest(*, q0: ArrayLike, qf: ArrayLike, tf_s: float) -> RestToRestCubic:
+    """Build Eq 3.7's cubic from rest at ``q0`` to rest at ``qf`` in ``tf_s`` seconds.
+
+    Raises
+    ------
+    TrajectoryError
+        Lengths differ, values are not finite, or ``tf_s`` is not > 0.
+    """
+    a = _finite(np.asarray(q0, dtype=np.float64).reshape(-1), "q0")
+    b = _finite(np.asarray(qf, dtype=np.float64).reshape(-1), "qf")
+    if a.shape != b.shape:
+        raise TrajectoryError(f"q0/qf: lengths differ ({a.shape[0]} vs {b.shape[0]})")
+    if not (np.isfinite(tf_s) and tf_s > 0.0):
+        raise TrajectoryError(f"tf_s: got {tf_s!r}, must be a finite time > 0 s")
+    return RestToRestCubic(a, b, float(tf_s))
+
+
+def clamped_spline(
+    *, t_knots_s: ArrayLike, q_knots: ArrayLike, v0: ArrayLike = 0.0, vf: ArrayLike = 0.0
+) -> PiecewiseCubic:
+    """C2 cubic spline through via-points with clamped end velocities.
+
+    Parameters
+    ----------
+    t_knots_s : array_like, shape (K,)
+        Strictly increasing knot times (s).
+    q_knots : array_like, shape (K, n)
+        Positions at the knots.
+    v0, vf : float or array_like, shape (n,)
+        Velocities at the first and last knot (default rest).
+    """
+    t = _finite(np.asarray(t_knots_s, dtype=np.float64).reshape(-1), "t_knots_s")
+    q = _finite(np.atleast_2d(np.asarray(q_knots, dtype=np.float64)), "q_knots")
+    if q.shape[0] != t.shape[0]:
+        raise TrajectoryError(f"q_knots: {q.shape[0]} rows for {t.shape[0]} knot times")
+    if t.shape[0] < 2 or np.any(np.diff(t) <= 0.0):
+        raise TrajectoryError(f"t_knots_s: need >= 2 strictly increasing times, got {t.tolist()!r}")
+    n = q.shape[1]
+    v0a = np.broadcast_to(np.asarray(v0, dtype=np.float64), (n,))
+    vfa = np.broadcast_to(np.asarray(vf, dtype=np.float64), (n,))
+    cs = CubicSpline(t, q, axis=0, bc_type=((1, v0a), (1, vfa)))
+    # scipy stores the highest power first: c[0] is a3.
+    coeffs = np.transpose(cs.c[::-1], (1, 0, 2))
+    return PiecewiseCubic(t, coeffs)
+
+
+class HermiteTrajectory(PiecewiseCubic):
+    """Piecewise cubic Hermite through knot positions and velocities.
+
+    Parameters
+    ----------
+    t_s : array_like, shape (K,)
+        Strictly increasing knot times (s).
+    q : array_like, shape (K, n)
+        Knot positions.
+    qd : array_like, shape (K, n)
+        Knot velocities.
+    """
+
+    def __init__(self, t_s: ArrayLike, q: ArrayLike, qd: ArrayLike) -> None:
+        t = _finite(np.asarray(t_s, dtype=np.float64).reshape(-1), "t_s")
+        qa = _finite(np.atleast_2d(np.asarray(q, dtype=np.float64)), "q")
+        va = _finite(np.atleast_2d(np.asarray(qd, dtype=np.float64)), "qd")
+        if qa.shape != va.shape or qa.shape[0] != t.shape[0]:
+            raise TrajectoryError(f"q/qd: shapes {qa.shape}/{va.shape} do not match {t.shape[0]} knot times")
+        if t.shape[0] < 2 or np.any(np.diff(t) <= 0.0):
+            raise TrajectoryError(f"t_s: need >= 2 strictly increasing times, got {t.tolist()!r}")
+        h = np.diff(t)[:, None]
+        p0, p1, v0, v1 = qa[:-1], qa[1:], va[:-1], va[1:]
+        a2 = (3.0 * (p1 - p0) / h - 2.0 * v0 - v1) / h
+        a3 = (2.0 * (p0 - p1) / h + v0 + v1) / (h * h)
+        super().__init__(t, np.stack((p0, v0, a2, a3), axis=1))
+        self.knot_t_s = t
+        self.knot_q = qa
+        self.knot_qd = va
+
+    @classmethod
+    def from_samples(cls, traj: Trajectory, t_s: ArrayLike) -> "HermiteTrajectory":
+        """Knots of any trajectory at ``t_s``: exact wherever ``traj`` is cubic between them."""
+        t = np.asarray(t_s, dtype=np.float64).reshape(-1)
+        s = traj.sample(t)
+        return cls(t, s.q, s.qd)
+
+
+def splice(old: Trajectory, new: Trajectory, *, t_splice_s: float) -> HermiteTrajectory:
+    """Replace the rest of ``old`` from ``t_splice_s`` on with ``new``.
+
+    The rule: the result's knots are ``old``'s segment breakpoints before
+    ``t_splice_s``, then a knot at ``t_splice_s`` holding ``old``'s position and
+    velocity there (the replacement's first knot is the old trajectory's state
+    at the splice time), then ``new``'s knots strictly after ``t_splice_s``
+    (``new``'s knots at or before it are dropped). Both trajectories use the
+    same absolute time base. Before ``t_splice_s`` the result equals ``old``
+    exactly (a cubic is fixed by its end positions and velocities); position
+    and velocity are continuous at the splice; acceleration may jump there.
+
+    Raises
+    ------
+    TrajectoryError
+        Joint counts differ, or ``new`` has no knot after ``t_splice_s``.
+    """
+    if old.n_joints != new.n_joints:
+        raise TrajectoryError(f"splice: joint counts differ ({old.n_joints} vs {new.n_joints})")
+    ts = float(np.clip(t_splice_s, old.t0_s, old.tf_s))
+    ob, _ = old.segment_coefficients()
+    nb, _ = new.segment_coefficients()
+    nb = _knot_times(new, nb)
+    before = ob[ob < ts]
+    after = nb[nb > ts]
+    if after.size == 0:
+        raise TrajectoryError(f"splice: new trajectory ends at {new.tf_s} s, not after t_splice_s={ts} s")
+    so = old.sample(np.concatenate((before, [ts])))
+    sn = new.sample(after)
+    return HermiteTrajectory(
+        np.concatenate((before, [ts], after)),
+        np.vstack((so.q, sn.q)),
+        np.vstack((so.qd, sn.qd)),
+    )
+
+
+def _knot_times(traj: Trajectory, breaks: F64) -> F64:
+    return traj.knot_t_s if isinstance(traj, HermiteTrajectory) else breaks
+
+
+class LimitViolation(NamedTuple):
+    """The worst excess of one joint over one limit."""
+
+    joint: str
+    kind: str
+    t_s: float
+    value: float
+    limit: float
+    excess: float
+
+    @property
+    def message(self) -> str:
+        unit = "m" if self.joint == "insertion" else "rad"
+        unit = {"position": unit, "velocity": f"{unit}/s", "acceleration": f"{unit}/s^2"}[self.kind]
+        return (
+            f"{self.joint}: {self.kind} {self.value:.6g} {unit} exceeds limit {self.limit:.6g} {unit}"
+            f" by {self.excess:.3g} {unit} at t={self.t_s:.6g} s"
+        )
+
+
+def _extrema_candidates(c: F64, h: F64) -> F64:
+    """Local times (S, n, 4) where q or qd can be extreme on each segment (NaN = none)."""
+    a1, a2, a3 = c[:, 1, :], c[:, 2, :], c[:, 3, :]
+    hh = np.broadcast_to(h[:, None], a1.shape)
+    # Roots of qd = a1 + 2 a2 tau + 3 a3 tau^2 (position extrema).
+    qa, qb = 3.0 * a3, 2.0 * a2
+    disc = qb * qb - 4.0 * qa * a1
+    with np.errstate(divide="ignore", invalid="ignore"):
+        sq = np.sqrt(np.where(disc >= 0.0, disc, np.nan))
+        lin = np.where(qb != 0.0, -a1 / qb, np.nan)
+        r1 = np.where(np.abs(qa) > 1e-300, (-qb + sq) / (2.0 * qa), lin)
+        r2 = np.where(np.abs(qa) > 1e-300, (-qb - sq) / (2.0 * qa), np.nan)
+        # Vertex of qd (velocity extremum).
+        rv = np.where(a3 != 0.0, -a2 / (3.0 * a3), np.nan)
+    cand = np.stack((r1, r2, rv), axis=-1)
+    cand = np.where((cand >= 0.0) & (cand <= hh[..., None]), cand, np.nan)
+    return np.concatenate((np.zeros(a1.shape + (1,)), hh[..., None], cand), axis=-1)
+
+
+def check_limits(
+    traj: Trajectory,
+    *,
+    limits: object,
+    names: Sequence[str],
+    n_samples: int = 0,
+) -> list[LimitViolation]:
+    """Every joint's worst excess over its position, velocity and acceleration limits.
+
+    Extrema are found analytically on each cubic segment (roots of the velocity
+    for positions, the vertex of the velocity, segment ends for accelerations).
+    ``n_samples`` > 0 adds that many uniformly spaced samples as extra
+    candidates (a cross-check; not needed for exactness).
+
+    Parameters
+    ----------
+    traj : Trajectory
+    limits : needle_core.profiles.Limits
+        ``position_min``, ``position_max``, ``velocity_max``, ``acceleration_max``.
+    names : sequence of str, length n
+        Joint names, used in the messages.
+
+    Returns
+    -------
+    list of LimitViolation
+        Empty when every limit holds; at most one entry per joint and limit.
+    """
+    breaks, c = traj.segment_coefficients()
+    n = c.shape[2]
+    if len(names) != n:
+        raise TrajectoryError(f"names: {len(names)} names for {n} joints")
+    h = np.diff(breaks)
+    tau = _extrema_candidates(c, h)  # (S, n, C)
+    a = [c[:, j, :][..., None] for j in range(4)]
+    tt = np.nan_to_num(tau, nan=0.0)
+    q = a[0] + tt * (a[1] + tt * (a[2] + tt * a[3]))
+    qd = a[1] + tt * (2.0 * a[2] + 3.0 * tt * a[3])
+    qdd = 2.0 * a[2] + 6.0 * tt * a[3]
+    valid = ~np.isnan(tau)
+    t_abs = breaks[:-1, None, None] + tt
+    # (S, n, C) -> (n, S*C)
+    flat = [np.moveaxis(v, 1, 0).reshape(n, -1) for v in (q, qd, qdd, t_abs, valid)]
+    qf, qdf, qddf, tf, vf = flat
+    if n_samples > 0:
+        ts = np.linspace(traj.t0_s, traj.tf_s, n_samples)
+        s = traj.sample(ts)
+        qf, qdf, qddf = (np.hstack((x, y.T)) for x, y in ((qf, s.q), (qdf, s.qd), (qddf, s.qdd)))
+        tf = np.hstack((tf, np.broadcast_to(ts, (n, ts.size))))
+        vf = np.hstack((vf, np.ones((n, ts.size), dtype=bool)))
+    pmin = np.asarray(getattr(limits, "position_min"), dtype=np.float64)
+    pmax = np.asarray(getattr(limits, "position_max"), dtype=np.float64)
+    vmax = np.asarray(getattr(limits, "velocity_max"), dtype=np.float64)
+    amax = np.asarray(getattr(limits, "acceleration_max"), dtype=np.float64)
+    out: list[LimitViolation] = []
+    for i, name in enumerate(names):
+        checks = (
+            ("position", qf[i] - pmax[i], qf[i], pmax[i]),
+            ("position", pmin[i] - qf[i], qf[i], pmin[i]),
+            ("velocity", np.abs(qdf[i]) - vmax[i], qdf[i], vmax[i]),
+            ("acceleration", np.abs(qddf[i]) - amax[i], qddf[i], amax[i]),
+        )
+        for kind, excess, value, lim in checks:
+            ex = np.where(vf[i], excess, -np.inf)
+            j = int(np.argmax(ex))
+            if ex[j] > 1e-12:
+                lim_signed = float(np.copysign(lim, value[j])) if kind != "position" else float(lim)
+                out.append(LimitViolation(name, kind, float(tf[i, j]), float(value[j]), lim_signed, float(ex[j])))
+    return out
+
+
+# --------------------------------------------------------------------------- Eq 3.8
+
+THESIS_EQ_3_8_QF = (0.05, 0.01, 0.02, 0.03)
+"""Eq 3.8's end positions: x = 0.05 m, theta2..theta4 = 0.01, 0.02, 0.03 rad."""
+THESIS_EQ_3_8_TF_S = 5.0
+
+
+class PrintedCubic(NamedTuple):
+    """One line of Eq 3.8 as printed: q(t) = a2 t^2 + a3 t^3."""
+
+    joint: str
+    a2: float
+    a3: float
+
+    def position(self, t_s: float) -> float:
+        return self.a2 * t_s**2 + self.a3 * t_s**3
+
+    def velocity(self, t_s: float) -> float:
+        return 2.0 * self.a2 * t_s + 3.0 * self.a3 * t_s**2
+
+
+def thesis_eq_3_8() -> RestToRestCubic:
+    """Eq 3.8 done right: rest-to-rest from zero to ``THESIS_EQ_3_8_QF`` in 5 s."""
+    return rest_to_rest(q0=np.zeros(4), qf=THESIS_EQ_3_8_QF, tf_s=THESIS_EQ_3_8_TF_S)
+
+
+def thesis_eq_3_8_literal() -> tuple[PrintedCubic, ...]:
+    """Eq 3.8's four lines exactly as printed, including theta2's '+' on its cubic term.
+
+    The printed theta2 line, 3/25 (0.01) t^2 + 2/125 (0.01) t^3, ends at 0.05 rad
+    moving at 0.024 rad/s instead of at rest at 0.01 rad (docs/errata).
+    """
+    names = ("insertion", "theta2", "theta3", "theta4")
+    signs = (-1.0, +1.0, -1.0, -1.0)
+    return tuple(
+        PrintedCubic(n, 3.0 / 5.0**2 * qf, s * 2.0 / 5.0**3 * qf)
+        for n, qf, s in zip(names, THESIS_EQ_3_8_QF, signs)
+    )
