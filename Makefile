@@ -1,0 +1,39 @@
+# The two commands of the README: `make demo` (the main job) and `make test`.
+# Each does all of its set-up itself (tools/bootstrap.sh: .venv from
+# requirements.lock, wheel repairs, colcon build) and skips it when nothing changed.
+
+VENV   := .venv
+PY     := $(VENV)/bin/python
+NEEDLE := $(VENV)/bin/needle
+export AMENT_PREFIX_PATH := $(CURDIR)/$(VENV)
+export ROS_AUTOMATIC_DISCOVERY_RANGE := LOCALHOST
+export MPLBACKEND := Agg
+
+.PHONY: setup demo test test-unit test-ros bench soak fixtures lock clean
+
+setup:
+	@bash tools/bootstrap.sh
+
+demo: setup
+	@$(NEEDLE) demo
+
+test: setup
+	@$(PY) -m pytest -q tests
+
+test-unit: setup
+	@$(PY) -m pytest -q tests --ignore=tests/integration --ignore=tests/faults
+
+bench: setup
+	@$(PY) bench/run_all.py
+
+soak: setup
+	@$(PY) -m pytest -q tests/soak
+
+fixtures: setup
+	@$(PY) tools/make_fixtures.py
+
+lock: setup
+	@$(PY) tools/make_lock.py > requirements.lock.new && mv requirements.lock.new requirements.lock
+
+clean:
+	rm -rf build $(VENV)
