@@ -28,6 +28,7 @@ _VERB_MODULES = (
     "needle_cli.cmd_graph",
     "needle_cli.cmd_bag",
     "needle_cli.cmd_experiment",
+    "needle_cli.cmd_demo",
 )
 
 

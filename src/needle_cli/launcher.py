@@ -1,0 +1,337 @@
+"""Bring the rig's graph up: each node its own process, from its installed executable.
+
+There is no ``launch`` package on these machines, so this is the project's own
+small launcher. Each node is started from ``<prefix>/lib/<package>/<exe>`` (the
+file ``ros2 run`` starts), in its own process group, with a parent-death signal
+so that no node outlives the launcher even if the launcher is killed. A node is
+*ready* when what it offers is visible on the graph: its services and actions,
+its first message, or (for the lifecycle driver) the state ``active``.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable, Mapping, Sequence
+
+from .rosclient import GraphError, RigClient, wait_until
+
+__all__ = ["NodeSpec", "RunningNode", "Launcher", "graph_spec", "PREFIX", "param_args"]
+
+PREFIX = Path(sys.prefix)
+_PR_SET_PDEATHSIG = 1
+
+
+@dataclass(frozen=True)
+class NodeSpec:
+    """One node of the graph.
+
+    ``ready`` is one of ``service:<name>``, ``action:<name>``, ``topic:<name>``,
+    ``lifecycle`` (configure then activate, ready when active) or ``node``
+    (its name is on the graph).
+    """
+
+    name: str
+    package: str
+    executable: str
+    params: Mapping[str, Any] = field(default_factory=dict)
+    ready: tuple[str, ...] = ("node",)
+    argv: tuple[str, ...] = ()
+
+    def command(self) -> list[str]:
+        if self.argv:
+            return list(self.argv)
+        exe = PREFIX / "lib" / self.package / self.executable
+        return [str(exe), "--ros-args", "-r", f"__node:={self.name}", *param_args(self.params)]
+
+
+def param_args(params: Mapping[str, Any]) -> list[str]:
+    out: list[str] = []
+    for key, value in params.items():
+        if isinstance(value, bool):
+            text = "true" if value else "false"
+        else:
+            text = str(value)
+        out += ["-p", f"{key}:={text}"]
+    return out
+
+
+def graph_spec(
+    *,
+    profile: str,
+    backend: str,
+    tissue_profile: str | None = None,
+    record: str | None = None,
+    thrust_model: str | None = None,
+    noise_sigma_m: float | None = None,
+    seed: int | None = None,
+) -> list[NodeSpec]:
+    """The rig's nodes in start order. With ``backend='sim'`` the simulated
+    hardware and the tissue simulation are included."""
+    specs: list[NodeSpec] = []
+    if record:
+        needle = PREFIX / "bin" / "needle"
+        specs.append(
+            NodeSpec(
+                name="recorder",
+                package="needle_cli",
+                executable="needle",
+                ready=("node",),
+                argv=(str(needle), "record", record, "--node-name", "recorder"),
+            )
+        )
+    if backend == "sim":
+        hw: dict[str, Any] = {"profile": profile}
+        if thrust_model:
+            hw["thrust_model"] = thrust_model
+        specs.append(NodeSpec("hardware_sim", "needle_sim", "hardware_sim", hw, ("topic:/needle/joint_states",)))
+        ts: dict[str, Any] = {"profile": profile}
+        if tissue_profile:
+            ts["tissue_profile"] = tissue_profile
+        if noise_sigma_m is not None:
+            ts["noise_sigma_m"] = noise_sigma_m
+        if seed is not None:
+            ts["seed"] = seed
+        specs.append(NodeSpec("tissue_sim", "needle_sim", "tissue_sim", ts, ("topic:/needle/tip_pose",)))
+    specs.append(NodeSpec("driver", "needle_driver", "driver", {"profile": profile, "backend": backend}, ("lifecycle",)))
+    specs.append(
+        NodeSpec(
+            "planner",
+            "needle_planner",
+            "planner",
+            {"profile": profile},
+            ("service:/needle/plan", "action:/needle/insert"),
+        )
+    )
+    return specs
+
+
+def _pdeathsig() -> None:
+    # Runs in the child between fork and exec: die with the launcher.
+    try:
+        ctypes.CDLL("libc.so.6", use_errno=True).prctl(_PR_SET_PDEATHSIG, signal.SIGTERM)
+    except OSError:
+        pass
+
+
+@dataclass
+class RunningNode:
+    spec: NodeSpec
+    proc: subprocess.Popen[bytes]
+    log_path: Path
+    started_s: float
+    ready_s: float = 0.0
+
+    def alive(self) -> bool:
+        return self.proc.poll() is None
+
+    def tail(self, lines: int = 15) -> str:
+        try:
+            text = self.log_path.read_text(errors="replace").splitlines()
+        except OSError:
+            return ""
+        return "\n".join(text[-lines:])
+
+
+class Launcher:
+    """Starts, watches and stops a graph of node processes."""
+
+    def __init__(
+        self,
+        specs: Sequence[NodeSpec],
+        *,
+        log_dir: Path,
+        env: Mapping[str, str] | None = None,
+        client: RigClient | None = None,
+        out: Callable[[str], None] = print,
+        ready_timeout_s: float = 30.0,
+    ) -> None:
+        self.specs = list(specs)
+        self.log_dir = log_dir
+        self.env = dict(os.environ if env is None else env)
+        self.env.setdefault("AMENT_PREFIX_PATH", str(PREFIX))
+        self.env.setdefault("PYTHONUNBUFFERED", "1")
+        self.env.setdefault("RCUTILS_COLORIZED_OUTPUT", "0")
+        self._client = client
+        self._own_client = client is None
+        self.out = out
+        self.ready_timeout_s = ready_timeout_s
+        self.nodes: list[RunningNode] = []
+        self._stop = threading.Event()
+
+    @property
+    def client(self) -> RigClient:
+        if self._client is None:
+            did = self.env.get("ROS_DOMAIN_ID")
+            self._client = RigClient("needle_up", domain_id=int(did) if did else None)
+        return self._client
+
+    # ------------------------------------------------------------------ start
+    def start(self) -> None:
+        """Start every node in order and wait until each is ready.
+
+        Raises GraphError naming the node that died or did not become ready;
+        everything already started is stopped first.
+        """
+        self.log_dir.mkdir(parents=True, exist_ok=True)
+        try:
+            for spec in self.specs:
+                node = self._spawn(spec)
+                self._wait_ready(node)
+                node.ready_s = time.monotonic()
+                self.out(
+                    f"  {spec.name:<13} ready   pid {node.proc.pid:<7} "
+                    f"{node.ready_s - node.started_s:5.2f} s   {self._what(spec)}"
+                )
+        except BaseException:
+            self.shutdown()
+            raise
+
+    def _what(self, spec: NodeSpec) -> str:
+        return ", ".join(r.split(":", 1)[-1] if ":" in r else r for r in spec.ready)
+
+    def _spawn(self, spec: NodeSpec) -> RunningNode:
+        log_path = self.log_dir / f"{spec.name}.log"
+        log = open(log_path, "wb")
+        proc = subprocess.Popen(
+            spec.command(),
+            env=self.env,
+            stdout=log,
+            stderr=subprocess.STDOUT,
+            stdin=subprocess.DEVNULL,
+            start_new_session=True,
+            preexec_fn=_pdeathsig,
+        )
+        log.close()
+        node = RunningNode(spec=spec, proc=proc, log_path=log_path, started_s=time.monotonic())
+        self.nodes.append(node)
+        return node
+
+    def _wait_ready(self, node: RunningNode) -> None:
+        client = self.client
+        deadline = time.monotonic() + self.ready_timeout_s
+
+        def alive_or_raise() -> None:
+            if not node.alive():
+                raise GraphError(
+                    f"node {node.spec.name} exited with code {node.proc.returncode} during start-up; "
+                    f"last lines of {node.log_path}:\n{node.tail()}"
+                )
+
+        def remaining() -> float:
+            return max(0.1, deadline - time.monotonic())
+
+        for check in node.spec.ready:
+            kind, _, arg = check.partition(":")
+            if kind == "lifecycle":
+                self._bring_up_lifecycle(node, remaining, alive_or_raise)
+                continue
+            probe = self._probe(kind, arg, node.spec.name)
+
+            def ok() -> bool:
+                alive_or_raise()
+                return probe()
+
+            wait_until(ok, timeout_s=remaining(), what=f"{node.spec.name}: {check}", interval_s=0.02)
+
+    def _probe(self, kind: str, arg: str, name: str) -> Callable[[], bool]:
+        client = self.client
+        if kind == "service":
+            from needle_interfaces.srv import PlanInsertion
+
+            types = {"/needle/plan": PlanInsertion}
+            srv = client.node.create_client(types.get(arg, PlanInsertion), arg)
+            return lambda: bool(srv.service_is_ready())
+        if kind == "action":
+            from needle_interfaces.action import Insert
+            from rclpy.action import ActionClient
+
+            ac = ActionClient(client.node, Insert, arg)
+            return lambda: bool(ac.server_is_ready())
+        if kind == "topic":
+            latest = client.latest(arg)
+            return lambda: latest.count > 0
+        return lambda: name in client.node_names()
+
+    def _bring_up_lifecycle(
+        self, node: RunningNode, remaining: Callable[[], float], alive_or_raise: Callable[[], None]
+    ) -> None:
+        from lifecycle_msgs.srv import GetState
+
+        client = self.client
+        name = node.spec.name
+        srv = client.node.create_client(GetState, f"/{name}/get_state")
+
+        def ok() -> bool:
+            alive_or_raise()
+            return bool(srv.service_is_ready())
+
+        wait_until(ok, timeout_s=remaining(), what=f"{name}: lifecycle services")
+        for transition, target in (("configure", "inactive"), ("activate", "active")):
+            if client.lifecycle_state(name, timeout_s=remaining()) == target:
+                continue
+            if not client.lifecycle_transition(name, transition, timeout_s=remaining()):
+                alive_or_raise()
+                raise GraphError(f"node {name}: lifecycle {transition} failed; last lines:\n{node.tail()}")
+        state = client.lifecycle_state(name, timeout_s=remaining())
+        if state != "active":
+            raise GraphError(f"node {name}: lifecycle state is {state}, expected active")
+
+    # ---------------------------------------------------------------- monitor
+    def request_stop(self, *_: Any) -> None:
+        self._stop.set()
+
+    def install_signal_handlers(self) -> None:
+        signal.signal(signal.SIGINT, self.request_stop)
+        signal.signal(signal.SIGTERM, self.request_stop)
+
+    def dead(self) -> list[RunningNode]:
+        return [n for n in self.nodes if not n.alive()]
+
+    def monitor(self, *, until: Callable[[], bool] | None = None) -> int:
+        """Watch the nodes until a stop is requested, ``until()`` is true or one dies.
+
+        Returns 0 on a requested stop, 1 when a node died (named on stdout).
+        """
+        while not self._stop.is_set():
+            dead = self.dead()
+            if dead:
+                for n in dead:
+                    self.out(f"needle up: node {n.spec.name} died (exit code {n.proc.returncode}); see {n.log_path}")
+                return 1
+            if until is not None and until():
+                return 0
+            self._stop.wait(0.05)
+        return 0
+
+    # --------------------------------------------------------------- shutdown
+    def shutdown(self, timeout_s: float = 8.0) -> None:
+        """SIGINT every node (last started first), then SIGKILL any that remain."""
+        for n in reversed(self.nodes):
+            if n.alive():
+                try:
+                    os.killpg(n.proc.pid, signal.SIGINT)
+                except ProcessLookupError:
+                    pass
+        deadline = time.monotonic() + timeout_s
+        for n in reversed(self.nodes):
+            try:
+                n.proc.wait(timeout=max(0.1, deadline - time.monotonic()))
+            except subprocess.TimeoutExpired:
+                pass
+        for n in self.nodes:
+            try:
+                os.killpg(n.proc.pid, signal.SIGKILL)
+            except ProcessLookupError:
+                pass
+            n.proc.wait()
+        if self._own_client and self._client is not None:
+            self._client.close()
+            self._client = None
