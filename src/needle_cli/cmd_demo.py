@@ -25,9 +25,10 @@ from .output import table
 
 __all__ = ["register", "worked_example", "DEFAULT_TARGET_M"]
 
-# Inside the default liver-like tissue (surface at x = 0.205 m), 3 mm lateral:
+# Inside the default liver-like tissue (surface at x = 0.205 m), 2 mm lateral
+# (the calibrated mechanism reaches about 2.9 mm sideways at the crank's dead centre):
 # about 25 mm deep along the insertion axis, reachable with the 5 cm stroke.
-DEFAULT_TARGET_M = (0.235, 0.003)
+DEFAULT_TARGET_M = (0.235, 0.002)
 
 
 def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]

@@ -50,11 +50,16 @@ class FkResult(NamedTuple):
 
 def check_q(q: ArrayLike, n_joints: int, *, field: str = "q") -> NDArray[np.float64]:
     """Return ``q`` as a finite float array of length ``n_joints`` or raise InputError."""
-    arr = np.asarray(q, dtype=np.float64).reshape(-1)
+    try:
+        arr = np.asarray(q, dtype=np.float64).reshape(-1)
+    except (TypeError, ValueError):
+        raise InputError(field, q, f"expected {n_joints} numbers (insertion, theta2, ...)") from None
+    # Plain floats in the message: numpy 2 would print np.float64(...) for each value.
+    shown = [float(v) for v in arr]
     if arr.shape[0] != n_joints:
-        raise InputError(field, list(arr), f"expected {n_joints} values (insertion, theta2, ...)")
+        raise InputError(field, shown, f"expected {n_joints} values (insertion, theta2, ...)")
     if not np.all(np.isfinite(arr)):
-        raise InputError(field, list(arr), "every value must be finite")
+        raise InputError(field, shown, "every value must be finite")
     return arr
 
 

@@ -472,10 +472,19 @@ def profile_from_mapping(data: Mapping[str, Any]) -> RigProfile:
         swim=_motor(r.sub("swim"), linear=False),
         mechanism=mechanism,
         gravity_mps2=r.number("gravity_mps2", unit="m/s^2", minimum=0.0, maximum=20.0, default=0.0),
-        source={str(k): str(v) for k, v in (r.raw("source", {}) or {}).items()},
+        source=_source_map(r.raw("source", {})),
     )
     r.check_unknown()
     return profile
+
+
+def _source_map(v: Any) -> dict[str, str]:
+    """The top-level ``source`` notes: a mapping of key to citation text (or absent)."""
+    if v is None:
+        return {}
+    if not isinstance(v, Mapping):
+        raise ConfigError("source", v, "a mapping of key to citation text")
+    return {str(k): str(x) for k, x in v.items()}
 
 
 def available_profiles() -> tuple[str, ...]:

@@ -74,8 +74,15 @@ mechanism:
   moment_arm_m: 0.004
   # The last joint turns furthest; Appendix A's values rise 1:2:3 along the chain.
   joint_ratios: [1.0, 2.0]
-  calibration_gain: 1.0
-  backlash_rad: 0.0
+  # Model: theta_j = ratio_j * gain * atan((r/a) sin(phi)) (needle_core.mechanism).
+  # gain and backlash fitted by needle_core.mechanism.fit_calibration (step_unit
+  # 'full_step': 50 commands = 50 x 1.8 deg = the quarter turn to the crank's dead
+  # centre) to Ch 6.2.3.1's reported mean vectors: 2.9 mm (clockwise run, slack
+  # taken up) and 2.4 mm (counter-clockwise run after a reversal). Magnitudes fit
+  # exactly; directions do not (docs/errata/mechanism-motors.md). With the 2.1 deg
+  # LabVIEW unit instead: gain 0.0141596, backlash 1.00282 rad.
+  calibration_gain: 0.013847111270153757
+  backlash_rad: 0.7072285219671376
   tolerance_rad: 1.0e-4
-  calibration_source: "uncalibrated geometry"
+  calibration_source: "fit to Ch 6.2.3.1 reported vectors (2.9 mm CW @ 63 deg, 2.4 mm CCW @ 171 deg), 50 full steps of 1.8 deg; needle_core.mechanism.fit_calibration"
 gravity_mps2: 0.0

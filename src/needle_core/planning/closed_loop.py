@@ -1,0 +1,403 @@
+"""One insertion, open or closed loop, from observations to trajectories (ROS-free).
+
+The node calls :meth:`InsertionController.start` once, then
+:meth:`InsertionController.step` at its control rate with the latest joint
+state and tip pose; each call returns the trajectory to publish (if any), the
+feedback and, at the end, the outcome. Times are seconds on one clock (the
+node passes ROS time minus the goal's epoch, so they stay small and exact).
+
+Splice rule (what a consumer of the published trajectories must do): every
+trajectory starts at its own ``t0_s`` (the message's ``header.stamp``) with its
+first knot at time 0; it replaces whatever runs from ``t0_s`` on, and its first
+knot equals the running trajectory's position and velocity at ``t0_s``. The
+controller always stamps ``t0_s = now + splice_lead_s``, so the running
+trajectory keeps going until the replacement takes over.
+
+Closed loop
+    Every ``replan_period_s`` the model error ``e = tip_measured -
+    fk(q_measured)`` corrects the goal: the actuators are re-aimed at
+    ``target - e``. The correction is spliced in as the running actuator
+    trajectory plus ``delta * sigma(u)``, ``sigma = 3u^2 - 2u^3`` from the splice
+    time to the planned end (at least ``min_correction_s``), so position and
+    velocity are continuous, the strategy's path shape is kept, and it ends at
+    rest. A tip pose older than ``stale_pose_timeout_s`` stops the rig (phase
+    ``holding``); fresh poses resume, ``max_hold_s`` of holding aborts.
+Open loop
+    Plans once and runs (the thesis's pre-planning); the outcome reports the
+    final tip error as measured.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from enum import Enum
+from typing import NamedTuple
+
+import numpy as np
+from numpy.typing import NDArray
+
+from ..errors import InputError, NeedleError, UnreachableError
+from ..trajectory import HermiteTrajectory, PiecewiseCubic, Trajectory, splice
+from .plan import Planner, violation_text
+from .strategies import joint_hermite
+
+__all__ = [
+    "Phase",
+    "ControllerConfig",
+    "Observation",
+    "Feedback",
+    "Outcome",
+    "Published",
+    "StepOutput",
+    "InsertionController",
+    "stop_trajectory",
+    "blend",
+    "validate_controller_config",
+]
+
+F64 = NDArray[np.float64]
+
+
+class Phase(str, Enum):
+    PLANNING = "planning"
+    INSERTING = "inserting"
+    CORRECTING = "correcting"
+    HOLDING = "holding"
+    DONE = "done"
+
+
+@dataclass(frozen=True)
+class ControllerConfig:
+    """Settings of one insertion (s, m).
+
+    Attributes
+    ----------
+    closed_loop : bool
+    replan_period_s : float
+        Closed loop: time between corrections.
+    goal_tolerance_m : float
+        Success: final tip within this distance of the target.
+    stale_pose_timeout_s : float
+        Closed loop: a tip pose older than this holds the rig.
+    splice_lead_s : float
+        A new trajectory starts this long after it is computed.
+    max_hold_s : float
+        Holding longer than this aborts.
+    settle_timeout_s : float
+        Time after the planned end allowed to reach the tolerance (or, open
+        loop, for a measurement at rest to arrive).
+    min_correction_s : float
+        Shortest blend of a correction.
+    correction_deadband_m : float
+        Goal changes smaller than this are not re-published.
+    """
+
+    closed_loop: bool
+    replan_period_s: float = 0.2
+    goal_tolerance_m: float = 5e-4
+    stale_pose_timeout_s: float = 0.5
+    splice_lead_s: float = 0.05
+    max_hold_s: float = 2.0
+    settle_timeout_s: float = 3.0
+    min_correction_s: float = 0.3
+    correction_deadband_m: float = 1e-6
+
+
+class Observation(NamedTuple):
+    """The latest measurements at controller time ``t_s`` (None: none yet)."""
+
+    t_s: float
+    q: F64 | None = None
+    q_t_s: float | None = None
+    tip_xy_m: F64 | None = None
+    tip_t_s: float | None = None
+
+
+class Feedback(NamedTuple):
+    tip_xy_m: F64
+    heading_rad: float
+    distance_m: float
+    phase: Phase
+    progress: float
+
+
+class Outcome(NamedTuple):
+    success: bool
+    message: str
+    final_tip_xy_m: F64
+    error_m: float
+    duration_s: float
+
+
+class Published(NamedTuple):
+    """A joint trajectory to publish: knot times relative to ``t0_s`` (controller time)."""
+
+    t0_s: float
+    joints: HermiteTrajectory
+    reason: str
+
+
+class StepOutput(NamedTuple):
+    publish: Published | None
+    feedback: Feedback
+    outcome: Outcome | None
+
+
+def _shift(traj: Trajectory, t0_s: float) -> PiecewiseCubic:
+    b, c = traj.segment_coefficients()
+    return PiecewiseCubic(b + t0_s, c)
+
+
+def _ease(u: F64) -> tuple[F64, F64]:
+    return u * u * (3.0 - 2.0 * u), 6.0 * u * (1.0 - u)
+
+
+def blend(old: Trajectory, *, t_splice_s: float, t_end_s: float, delta: F64) -> HermiteTrajectory:
+    """``old(t) + delta * sigma((t - ts) / (te - ts))`` from ``t_splice_s`` on, exact at its knots.
+
+    The knots are the splice time, every breakpoint of ``old`` after it and the
+    blend's end, so each Hermite segment is exactly the (cubic) sum.
+    """
+    b, _ = old.segment_coefficients()
+    end = max(t_end_s, old.tf_s)
+    knots = np.unique(np.concatenate(([t_splice_s, t_end_s, end], b[(b > t_splice_s) & (b < end)])))
+    s = old.sample(knots)
+    u = np.clip((knots - t_splice_s) / (t_end_s - t_splice_s), 0.0, 1.0)
+    sig, dsig = _ease(u)
+    return HermiteTrajectory(knots, s.q + sig[:, None] * delta, s.qd + (dsig / (t_end_s - t_splice_s))[:, None] * delta)
+
+
+def stop_trajectory(planner: Planner, act: Trajectory, *, t_s: float) -> HermiteTrajectory:
+    """Constant deceleration of every actuator from its state at ``t_s`` to rest, within the limits.
+
+    Starts at the acceleration limit's 80 % and lengthens until the joint and
+    actuator limits hold (at most 12 tries; position limits are reported by
+    the caller's checks, not fixed here: the stop goes where the motion leads).
+    """
+    s = act.sample(t_s)
+    amax = np.asarray(planner.actuation.limits.acceleration_max)
+    tf = max(float(np.max(np.abs(s.qd) / (0.8 * amax))), 0.05)
+    stop = HermiteTrajectory(np.array([t_s, t_s + tf]), np.vstack((s.q, s.q + 0.5 * tf * s.qd)), np.vstack((s.qd, 0.0 * s.qd)))
+    for _ in range(12):
+        joints = joint_hermite(planner.actuation, stop, t0_s=t_s, tf_s=t_s + tf)
+        viol = [v for v in planner.violations(joints, stop) if v.kind != "position"]
+        if not viol:
+            break
+        tf *= 1.5
+        stop = HermiteTrajectory(np.array([t_s, t_s + tf]), np.vstack((s.q, s.q + 0.5 * tf * s.qd)), np.vstack((s.qd, 0.0 * s.qd)))
+    return stop
+
+
+class InsertionController:
+    """Runs one insertion; see the module docstring.
+
+    Parameters
+    ----------
+    planner : Planner
+    target_xy_m : ndarray, shape (2,)
+    duration_s : float
+        0 = the planner's default.
+    strategy : str
+        "" = the planner's default.
+    config : ControllerConfig
+    """
+
+    def __init__(self, *, planner: Planner, target_xy_m: F64, duration_s: float, strategy: str,
+                 config: ControllerConfig) -> None:
+        self.planner = planner
+        self.target = np.asarray(target_xy_m, dtype=np.float64)
+        self.duration_s = float(duration_s)
+        self.strategy = strategy
+        self.config = config
+        self.phase = Phase.PLANNING
+        self._act: Trajectory | None = None
+        self._goal_a: F64 | None = None
+        self._aim = self.target.copy()
+        self._t_start = 0.0
+        self._t_begin = 0.0
+        self._end_s = 0.0
+        self._last_replan = -math.inf
+        self._hold_since: float | None = None
+        self._note = ""
+
+    # ------------------------------------------------------------------ helpers
+
+    def _tip(self, obs: Observation) -> tuple[F64, float, str]:
+        """Best tip estimate: measured pose, else FK of the joint state, else the plan."""
+        if obs.tip_xy_m is not None:
+            q = obs.q if obs.q is not None else self._planned_q(obs.t_s)
+            return np.asarray(obs.tip_xy_m), float(np.sum(q[1:])), "measured"
+        q = obs.q if obs.q is not None else self._planned_q(obs.t_s)
+        return self.planner.tip_xy(q), float(np.sum(q[1:])), "fk" if obs.q is not None else "planned"
+
+    def _planned_q(self, t_s: float) -> F64:
+        if self._act is None:
+            return self.planner.home_q()
+        s = self._act.sample(t_s)
+        q, _ = self.planner.actuation.to_joints(s.q[None, :], s.qd[None, :])
+        return q[0]
+
+    def _feedback(self, obs: Observation) -> Feedback:
+        tip, heading, _ = self._tip(obs)
+        span = max(self._end_s - self._t_begin, 1e-9)
+        prog = 1.0 if self.phase == Phase.DONE else min(max((obs.t_s - self._t_begin) / span, 0.0), 0.99)
+        return Feedback(tip, heading, float(np.hypot(*(tip - self.target))), self.phase, prog)
+
+    def _finish(self, obs: Observation, success: bool, message: str, publish: Published | None = None) -> StepOutput:
+        tip, _, _ = self._tip(obs)
+        self.phase = Phase.DONE
+        err = float(np.hypot(*(tip - self.target)))
+        out = Outcome(success, message, tip, err, obs.t_s - self._t_start)
+        return StepOutput(publish, self._feedback(obs), out)
+
+    def _publish(self, new_act: Trajectory, *, t_s: float, t_end_s: float, reason: str) -> Published:
+        joints = joint_hermite(self.planner.actuation, new_act, t0_s=t_s, tf_s=t_end_s)
+        self._act = new_act if self._act is None else splice(self._act, new_act, t_splice_s=t_s)
+        self._end_s = t_end_s
+        return Published(t_s, joints, reason)
+
+    def _stale(self, obs: Observation) -> float | None:
+        """Age of the tip pose when it is stale (closed loop), else None."""
+        if not self.config.closed_loop:
+            return None
+        ref = obs.tip_t_s if obs.tip_t_s is not None else self._t_start
+        age = obs.t_s - ref
+        return age if age > self.config.stale_pose_timeout_s else None
+
+    def _aim_point(self, obs: Observation) -> F64:
+        if obs.tip_xy_m is None or obs.q is None:
+            return self._aim
+        model_error = np.asarray(obs.tip_xy_m) - self.planner.tip_xy(obs.q)
+        return self.target - model_error
+
+    def _retarget(self, obs: Observation, *, force: bool) -> Published | None:
+        """Blend toward the actuators of the corrected aim point; None when nothing changes."""
+        assert self._act is not None and self._goal_a is not None
+        aim = self._aim_point(obs)
+        if not force and float(np.hypot(*(aim - self._aim))) < self.config.correction_deadband_m:
+            return None
+        try:
+            goal = self.planner.actuation.ik(aim, seed=self._goal_a)
+        except UnreachableError as exc:
+            self._note = f"corrected aim ({aim[0]:.6g}, {aim[1]:.6g}) m unreachable: {exc}"
+            return None
+        ts = obs.t_s + self.config.splice_lead_s
+        rest_s = self.planner.default_duration(self.planner.tip_xy(self._planned_q(ts)), aim)
+        te = max(self._end_s, ts + self.config.min_correction_s, ts + rest_s if force else 0.0)
+        delta = goal - np.asarray(self._act.sample(max(te, self._act.tf_s)).q)
+        for _ in range(8):
+            new = blend(self._act, t_splice_s=ts, t_end_s=te, delta=delta)
+            joints = joint_hermite(self.planner.actuation, new, t0_s=ts, tf_s=new.tf_s)
+            viol = self.planner.violations(joints, new)
+            if not viol:
+                break
+            if any(v.kind == "position" for v in viol):
+                self._note = violation_text(viol, prefix="correction blocked: ")
+                return None
+            ratio = max(abs(v.value / v.limit) if v.kind == "velocity" else math.sqrt(abs(v.value / v.limit)) for v in viol)
+            te = ts + (te - ts) * ratio * 1.05
+        else:
+            self._note = violation_text(viol, prefix="correction blocked: ")
+            return None
+        self._aim, self._goal_a = aim, goal
+        self._note = ""
+        return self._publish(new, t_s=ts, t_end_s=new.tf_s, reason="correction")
+
+    # ------------------------------------------------------------------ API
+
+    def start(self, obs: Observation) -> StepOutput:
+        """Plan from the observed joint state (home if none) and publish the first trajectory."""
+        self._t_start = obs.t_s
+        try:
+            a0 = self.planner.start_actuators(obs.q)
+            strategy = self.strategy or self.planner.config.default_strategy
+            planned = self.planner.plan_from(a0=a0, target_xy_m=self.target, duration_s=self.duration_s, strategy=strategy)
+        except NeedleError as exc:
+            self._end_s = obs.t_s
+            return self._finish(obs, False, str(exc))
+        t0 = obs.t_s + self.config.splice_lead_s
+        self._t_begin = t0
+        self._goal_a = np.asarray(planned.actuator.sample(planned.duration_s).q)
+        pub = self._publish(_shift(planned.actuator, t0), t_s=t0, t_end_s=t0 + planned.duration_s, reason="plan")
+        self._last_replan = obs.t_s
+        self.phase = Phase.INSERTING
+        return StepOutput(pub, self._feedback(obs), None)
+
+    def step(self, obs: Observation) -> StepOutput:
+        """Advance one control tick."""
+        if self.phase == Phase.DONE or self._act is None:
+            return self._finish(obs, False, "step after done")
+        cfg = self.config
+        age = self._stale(obs)
+        if age is not None:
+            if self.phase != Phase.HOLDING:
+                self.phase = Phase.HOLDING
+                self._hold_since = obs.t_s
+                ts = obs.t_s + cfg.splice_lead_s
+                stop = stop_trajectory(self.planner, self._act, t_s=ts)
+                pub = self._publish(stop, t_s=ts, t_end_s=stop.tf_s, reason="hold: stale tip pose")
+                return StepOutput(pub, self._feedback(obs), None)
+            assert self._hold_since is not None
+            if obs.t_s - self._hold_since > cfg.max_hold_s:
+                return self._finish(obs, False, (
+                    f"tip pose stale: {age:.3g} s old (stale_pose_timeout_s {cfg.stale_pose_timeout_s:g} s); "
+                    f"held {obs.t_s - self._hold_since:.3g} s, exceeding max_hold_s {cfg.max_hold_s:g} s"))
+            return StepOutput(None, self._feedback(obs), None)
+        if self.phase == Phase.HOLDING:
+            self._hold_since = None
+            self.phase = Phase.INSERTING
+            pub = self._retarget(obs, force=True)
+            self._last_replan = obs.t_s
+            return StepOutput(pub, self._feedback(obs), None)
+        pub = None
+        if cfg.closed_loop and obs.t_s - self._last_replan >= cfg.replan_period_s:
+            self._last_replan = obs.t_s
+            pub = self._retarget(obs, force=False)
+        if obs.t_s >= self._end_s and pub is None:
+            return self._at_end(obs)
+        return StepOutput(pub, self._feedback(obs), None)
+
+    def _at_end(self, obs: Observation) -> StepOutput:
+        cfg = self.config
+        meas_t = obs.tip_t_s if obs.tip_t_s is not None else obs.q_t_s
+        settled = meas_t is not None and meas_t >= self._end_s
+        late = obs.t_s - self._end_s > cfg.settle_timeout_s
+        if not settled and not late:
+            return StepOutput(None, self._feedback(obs), None)
+        tip, _, source = self._tip(obs)
+        err = float(np.hypot(*(tip - self.target)))
+        loop = "closed loop" if cfg.closed_loop else "open loop"
+        if err <= cfg.goal_tolerance_m:
+            return self._finish(obs, True, f"{loop}: reached the target, tip error {err:.3g} m ({source}) "
+                                           f"within goal_tolerance_m {cfg.goal_tolerance_m:g} m")
+        if cfg.closed_loop and not late:
+            self.phase = Phase.CORRECTING
+            return StepOutput(None, self._feedback(obs), None)
+        note = f"; {self._note}" if self._note else ""
+        return self._finish(obs, False, f"{loop}: tip error {err:.3g} m ({source}) exceeds goal_tolerance_m "
+                                        f"{cfg.goal_tolerance_m:g} m by {err - cfg.goal_tolerance_m:.3g} m{note}")
+
+    def cancel(self, obs: Observation) -> StepOutput:
+        """Stop to rest within the limits; the outcome says cancelled."""
+        return self.abort(obs, "cancelled")
+
+    def abort(self, obs: Observation, message: str) -> StepOutput:
+        """Publish a stop trajectory (if anything runs) and finish with ``message``."""
+        pub = None
+        if self._act is not None and self.phase != Phase.DONE:
+            ts = obs.t_s + self.config.splice_lead_s
+            stop = stop_trajectory(self.planner, self._act, t_s=ts)
+            pub = self._publish(stop, t_s=ts, t_end_s=stop.tf_s, reason=message)
+        return self._finish(obs, False, message, pub)
+
+
+def validate_controller_config(cfg: ControllerConfig) -> None:
+    """InputError naming the first out-of-range field."""
+    for name in ("replan_period_s", "goal_tolerance_m", "stale_pose_timeout_s", "max_hold_s", "settle_timeout_s",
+                 "min_correction_s"):
+        v = getattr(cfg, name)
+        if not (math.isfinite(v) and v > 0.0):
+            raise InputError(name, v, "must be finite and > 0")
+    if not (math.isfinite(cfg.splice_lead_s) and cfg.splice_lead_s >= 0.0):
+        raise InputError("splice_lead_s", cfg.splice_lead_s, "must be finite and >= 0 s")

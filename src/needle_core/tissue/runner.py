@@ -1,0 +1,201 @@
+"""The ROS-free core of the ``tissue_sim`` node: joint states in, physics stepped, outputs due.
+
+Joint-state samples arrive at their own rate (hardware_sim: 500 Hz). The physics
+runs on a fixed grid of ``1 / rate_hz`` from the first sample's time, and every
+new sample steps it over the grid points up to the sample's stamp, interpolating
+q and qd linearly between the previous sample and this one. Stepping on the
+samples' stamps (not on wall time) makes a run with ``use_sim_time`` a pure
+function of the messages: deterministic, and replayable from a bag.
+
+A sample is validated whole before any of it is used: unknown or missing joint
+names, a length mismatch, a non-finite value or a stamp before the last accepted
+one raise :class:`InputError` naming the field, and change nothing.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import NamedTuple, Sequence
+
+import numpy as np
+from numpy.typing import NDArray
+
+from ..errors import ConfigError, InputError
+from ..kinematics import TipPose
+from ..profiles import RigProfile, load_profile
+from .profile import TissueProfile, load_tissue_profile
+from .sensor import SensorConfig, TipSensor
+from .simulator import SimConfig, TissueOutput, TissueSimulator
+
+__all__ = ["TissueNodeConfig", "PARAMETER_RANGES", "JointSample", "TissueRunner"]
+
+_F64 = NDArray[np.float64]
+
+# name: (minimum, maximum, unit) of every numeric parameter of the node.
+PARAMETER_RANGES: dict[str, tuple[float, float, str]] = {
+    "rate_hz": (100.0, 20000.0, "Hz"),
+    "publish_rate_hz": (1.0, 1000.0, "Hz"),
+    "noise_sigma_m": (0.0, 0.01, "m"),
+    "latency_s": (0.0, 1.0, "s"),
+    "seed": (0, 2**31 - 1, ""),
+}
+
+
+@dataclass(frozen=True)
+class TissueNodeConfig:
+    """Validated parameters of the tissue simulation node (see TissueSimNode)."""
+
+    profile: str = "prototype"
+    tissue_profile: str = "liver"
+    rate_hz: float = 1000.0
+    publish_rate_hz: float = 100.0
+    noise_sigma_m: float = 0.0
+    latency_s: float = 0.0
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        for name in ("profile", "tissue_profile"):
+            v = getattr(self, name)
+            if not isinstance(v, str) or not v:
+                raise ConfigError(name, v, "a profile name or .yaml path")
+        for name, (lo, hi, unit) in PARAMETER_RANGES.items():
+            v = getattr(self, name)
+            is_int = name == "seed"
+            ok_type = isinstance(v, int) if is_int else isinstance(v, (int, float))
+            if isinstance(v, bool) or not ok_type or not math.isfinite(float(v)) or not lo <= v <= hi:
+                kind = "an integer" if is_int else f"a number in {unit}"
+                raise ConfigError(name, v, f"{kind} >= {lo:g} and <= {hi:g}")
+        if self.publish_rate_hz > self.rate_hz:
+            raise ConfigError("publish_rate_hz", self.publish_rate_hz, f"<= rate_hz = {self.rate_hz:g} Hz")
+
+
+class JointSample(NamedTuple):
+    """One accepted joint state: time (s), q (n+1,), qd (n+1,)."""
+
+    t_s: float
+    q: _F64
+    qd: _F64
+
+
+class TissueRunner:
+    """Steps a TissueSimulator from joint-state samples and applies the sensor model.
+
+    Parameters
+    ----------
+    config : TissueNodeConfig
+    rig, tissue : optional
+        Already-loaded profiles (else loaded from the config's names).
+    max_gap_s : float
+        A gap between samples longer than this is crossed in one step (and the
+        grid restarts) instead of thousands of grid steps.
+    """
+
+    def __init__(
+        self,
+        config: TissueNodeConfig,
+        *,
+        rig: RigProfile | None = None,
+        tissue: TissueProfile | None = None,
+        max_gap_s: float = 2.0,
+    ) -> None:
+        self.config = config
+        self.rig = rig if rig is not None else load_profile(config.profile)
+        self.tissue = tissue if tissue is not None else load_tissue_profile(config.tissue_profile)
+        self.sim = TissueSimulator(rig=self.rig, tissue=self.tissue, config=SimConfig(rate_hz=config.rate_hz))
+        latency = SensorConfig.latency_from_seconds(config.latency_s, 1.0 / config.publish_rate_hz)
+        self.sensor = TipSensor(SensorConfig(noise_sigma_m=config.noise_sigma_m, latency_periods=latency,
+                                             seed=config.seed))
+        self.max_gap_s = max_gap_s
+        self.names = self.rig.joint_names
+        self.last_sample: JointSample | None = None
+        self.latest: TissueOutput | None = None
+        self._grid_origin_s = 0.0
+        self._grid_k = 0
+        self.steps = 0
+        self.rejected = 0
+
+    def validate(
+        self, *, t_s: float, names: Sequence[str], positions: Sequence[float], velocities: Sequence[float]
+    ) -> JointSample:
+        """Check a joint state and return it in the rig's joint order (nothing changes)."""
+        if not math.isfinite(t_s):
+            raise InputError("header.stamp", t_s, "must be a finite time")
+        names = list(names)
+        unknown = [n for n in names if n not in self.names]
+        if unknown:
+            raise InputError("name", names, f"unknown joint(s) {', '.join(map(repr, unknown))}; expected {', '.join(self.names)}")
+        missing = [n for n in self.names if n not in names]
+        if missing or len(set(names)) != len(names):
+            raise InputError("name", names, f"missing or repeated joint(s) {', '.join(missing) or '(repeat)'}; expected {', '.join(self.names)}")
+        if len(positions) != len(names):
+            raise InputError("position", list(positions), f"expected {len(names)} values, one per name")
+        if len(velocities) not in (0, len(names)):
+            raise InputError("velocity", list(velocities), f"expected 0 or {len(names)} values")
+        order = [names.index(n) for n in self.names]
+        q = np.array([float(positions[i]) for i in order])
+        for k, v in enumerate(q):
+            if not math.isfinite(v):
+                raise InputError(f"position[{order[k]}] ({self.names[k]})", v, "must be finite")
+        last = self.last_sample
+        if last is not None and t_s < last.t_s:
+            raise InputError(
+                "header.stamp", t_s, f"time went backwards by {last.t_s - t_s:.6g} s (last sample at {last.t_s:.9g} s)"
+            )
+        if velocities:
+            qd = np.array([float(velocities[i]) for i in order])
+            for k, v in enumerate(qd):
+                if not math.isfinite(v):
+                    raise InputError(f"velocity[{order[k]}] ({self.names[k]})", v, "must be finite")
+        elif last is not None and t_s > last.t_s:
+            qd = (q - last.q) / (t_s - last.t_s)
+        else:
+            qd = np.zeros_like(q)
+        return JointSample(t_s, q, qd)
+
+    def accept(
+        self, *, t_s: float, names: Sequence[str], positions: Sequence[float], velocities: Sequence[float] = ()
+    ) -> int:
+        """Validate a joint state and step the physics up to its stamp; return the steps run.
+
+        Raises
+        ------
+        InputError
+            Naming the field; the state is unchanged.
+        """
+        sample = self.validate(t_s=t_s, names=names, positions=positions, velocities=velocities)
+        prev = self.last_sample
+        self.last_sample = sample
+        if prev is None:
+            self._grid_origin_s, self._grid_k = sample.t_s, 0
+            self.latest = self.sim.step(sample.t_s, sample.q, sample.qd)
+            self.steps += 1
+            return 1
+        if sample.t_s == prev.t_s:
+            return 0
+        period = 1.0 / self.config.rate_hz
+        if sample.t_s - prev.t_s > self.max_gap_s:
+            self._grid_origin_s, self._grid_k = sample.t_s, 0
+            self.latest = self.sim.step(sample.t_s, sample.q, sample.qd)
+            self.steps += 1
+            return 1
+        n = 0
+        span = sample.t_s - prev.t_s
+        while True:
+            t_next = self._grid_origin_s + (self._grid_k + 1) * period
+            if t_next > sample.t_s + 1e-12:
+                break
+            s = (t_next - prev.t_s) / span
+            q = prev.q + s * (sample.q - prev.q)
+            qd = prev.qd + s * (sample.qd - prev.qd)
+            self.latest = self.sim.step(t_next, q, qd)
+            self._grid_k += 1
+            n += 1
+        self.steps += n
+        return n
+
+    def measure(self) -> tuple[float, TipPose] | None:
+        """The tip pose as the sensor reports it now (noise, latency), or None while filling."""
+        if self.latest is None:
+            return None
+        return self.sensor.measure(self.latest.t_s, self.latest.tip)
