@@ -246,6 +246,7 @@ def plan_pulses(
     bounds: TrajectoryBounds = TrajectoryBounds(),
     unactuated: str = "reject",
     pulse_width_s: Mapping[str, float] | None = None,
+    start_positions_steps: Mapping[str, int] | None = None,
 ) -> PulsePlan:
     """Validate, map, time-scale per ``policy``, solve and timing-check a trajectory.
 
@@ -256,6 +257,10 @@ def plan_pulses(
         uniformly by :func:`time_scale_factor` (reported in the plan).
     pulse_width_s : mapping, optional
         Pulse width per motor; default each driver's ``min_pulse_width_s``.
+    start_positions_steps : mapping, optional
+        The motors' step counters now (e.g. ``{'stage': 1200, 'swim': -3}``);
+        each must be within half a step of its track's start. Default: the
+        track's first position rounded to the nearest step.
 
     Raises
     ------
@@ -294,7 +299,8 @@ def plan_pulses(
     for name, tr in tracks.items():
         m = motor_profile(profile, name)
         width = m.timing.min_pulse_width_s if pulse_width_s is None else float(pulse_width_s.get(name, m.timing.min_pulse_width_s))
-        sched = solve_step_times(tr)
+        start = None if start_positions_steps is None else start_positions_steps.get(name)
+        sched = solve_step_times(tr, start_position_steps=start)
         raise_on_violation(check_schedule(sched, m.timing, pulse_width_s=width), motor=name, rules=m.timing)
         schedules[name], widths[name] = sched, width
     duration = float(np.asarray(run.t_s, dtype=np.float64)[-1])

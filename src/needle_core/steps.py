@@ -18,9 +18,11 @@ Algorithm (vectorised): each segment's cubic is split at the roots of its
 derivative into monotonic pieces; the motor position at the end of each piece
 follows from the piece's end value and direction alone (``ceil(p - 1/2)``
 going up, ``floor(p + 1/2)`` going down), so every boundary of every piece is
-known at once. All crossings are then solved together by a bracketed Halley
-iteration (third order; a bisection step whenever an update leaves the
-bracket) to ``SOLVE_TOL_S``.
+known at once. All crossings are then solved together, in cache-sized blocks:
+a first guess from the distance travelled (sampled per piece, inverted by
+linear interpolation), two Halley updates (third order), and a bracketed
+Halley/bisection solve for any crossing whose final Newton step still exceeds
+``SOLVE_TOL_S`` (those near turning points, where the velocity vanishes).
 """
 
 from __future__ import annotations
@@ -50,6 +52,7 @@ SOLVE_TOL_S = 1e-10
 
 _BLOCK = 1 << 15  # steps solved per block: keeps the working arrays in cache
 _SAMPLES = 8  # samples per monotonic piece for the first guesses
+_EDGE = 1e-9  # derivative roots this close (relative) to a knot are the knot
 
 
 @dataclass(frozen=True)
@@ -181,19 +184,20 @@ def _monotonic_pieces(track: ActuatorTrack, co: NDArray[np.float64]) -> tuple[ND
         lin = ~quad & (b2 != 0.0)
         r1 = np.where(lin, -c1 / b2, r1)
     roots[:, 0], roots[:, 1] = r1, r2
-    roots[~((roots > 0.0) & (roots < h[:, None]))] = np.nan
+    # Roots within rounding of a knot are the knot itself (a path arriving at rest):
+    # splitting there would evaluate the cubic instead of using the exact knot value.
+    edge = _EDGE * h[:, None]
+    roots[~((roots > edge) & (roots < h[:, None] - edge))] = np.nan
     roots.sort(axis=1)
     bounds = np.column_stack((np.zeros(n), roots, h))  # (n, 4), NaN roots sort last
     bounds = np.sort(bounds, axis=1)
     valid = ~np.isnan(bounds)
-    count = valid.sum(axis=1)  # 2..4 finite breakpoints
     # Pieces are consecutive finite breakpoints; h was placed among them by sorting.
     ua = bounds[:, :-1]
     ub = bounds[:, 1:]
     ok = valid[:, 1:]
     seg = np.broadcast_to(np.arange(n)[:, None], ua.shape)[ok]
     ua, ub = ua[ok], ub[ok]
-    del count
     c = co[seg]
 
     def poly(u: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -317,7 +321,9 @@ def solve_step_times(track: ActuatorTrack, *, start_position_steps: int | None =
         g2 = np.repeat(c[p0:p1, 2], sub)
         g3 = np.repeat(c[p0:p1, 3], sub)
         tb = np.repeat(t0[p0:p1], sub)
-        u = np.interp(np.repeat(arc_base[p0:p1], sub) + k, arc_s, t_samples) - tb
+        # Only this block's pieces' samples: a short, cache-resident table.
+        rows = slice(p0 * (_SAMPLES + 1), p1 * (_SAMPLES + 1))
+        u = np.interp(np.repeat(arc_base[p0:p1], sub) + k, arc_s[rows], t_samples[rows]) - tb
         for _ in range(2):
             g = g0 + u * (g1 + u * (g2 + u * g3))
             gp = g1 + u * (2.0 * g2 + 3.0 * g3 * u)
@@ -353,7 +359,8 @@ def _scalar_roots(b: float, c: float, d: float, h: float) -> list[float]:
             out = [(-B - sq) / (2.0 * A), (-B + sq) / (2.0 * A)]
     elif B != 0.0:
         out = [-C / B]
-    return sorted(r for r in out if 0.0 < r < h)
+    edge = _EDGE * h
+    return sorted(r for r in out if edge < r < h - edge)
 
 
 def solve_step_times_scalar(track: ActuatorTrack, *, start_position_steps: int | None = None) -> StepSchedule:

@@ -42,6 +42,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from .errors import TimingError
 from .profiles import TimingRules
+from .steps import StepSchedule
 
 __all__ = ["ViolationKind", "TimingViolation", "check_schedule", "check_steps", "raise_on_violation"]
 
@@ -74,6 +75,21 @@ class TimingViolation(NamedTuple):
     time_s: float
     value_s: float
     limit_s: float
+
+    @property
+    def time(self) -> float:
+        """Alias of ``time_s``."""
+        return self.time_s
+
+    @property
+    def value(self) -> float:
+        """Alias of ``value_s``."""
+        return self.value_s
+
+    @property
+    def limit(self) -> float:
+        """Alias of ``limit_s``."""
+        return self.limit_s
 
     def message(self) -> str:
         return (
@@ -135,30 +151,44 @@ def check_steps(
     low = gap - pulse_width_s  # time the STEP line is low between pulses
     change = d[1:] != d[:-1]
     half = 0.5 * low
-    rows: list[tuple[int, int, ViolationKind, float, float]] = []
-    for i in np.flatnonzero(gap < spacing_limit):
-        rows.append((int(i) + 1, 0, ViolationKind.STEPS_TOO_CLOSE, float(gap[i]), spacing_limit))
-    for i in np.flatnonzero(change & (half < rules.dir_hold_s)):
-        rows.append((int(i) + 1, 1, ViolationKind.DIR_HOLD, float(half[i]), rules.dir_hold_s))
-    for i in np.flatnonzero(change & (half < rules.dir_setup_s)):
-        rows.append((int(i) + 1, 2, ViolationKind.DIR_SETUP, float(half[i]), rules.dir_setup_s))
+    kinds = (ViolationKind.STEPS_TOO_CLOSE, ViolationKind.DIR_HOLD, ViolationKind.DIR_SETUP)
+    masks = (gap < spacing_limit, change & (half < rules.dir_hold_s), change & (half < rules.dir_setup_s))
+    values = (gap, half, half)
+    limits = (spacing_limit, rules.dir_hold_s, rules.dir_setup_s)
+    idx_parts, code_parts, val_parts, lim_parts = [], [], [], []
+    for code, (mask, val, lim) in enumerate(zip(masks, values, limits)):
+        i = np.flatnonzero(mask)
+        idx_parts.append(i + 1)
+        code_parts.append(np.full(i.size, code))
+        val_parts.append(val[i])
+        lim_parts.append(np.full(i.size, lim))
     if initial_direction in (1, -1) and d[0] != initial_direction and dir_set_time_s is not None:
         setup = float(t[0] - dir_set_time_s)
         if setup < rules.dir_setup_s:
-            rows.append((0, 2, ViolationKind.DIR_SETUP, setup, rules.dir_setup_s))
-    rows.sort(key=lambda r: (r[0], r[1]))
-    for idx, _, kind, value, limit in rows:
-        out.append(TimingViolation(kind, idx, float(t[idx]), value, limit))
+            idx_parts.append(np.array([0]))
+            code_parts.append(np.array([2]))
+            val_parts.append(np.array([setup]))
+            lim_parts.append(np.array([rules.dir_setup_s]))
+    idx = np.concatenate(idx_parts)
+    code_a = np.concatenate(code_parts)
+    order = np.lexsort((code_a, idx))
+    if max_violations is not None:
+        order = order[: max(0, max_violations - len(out))]
+    val_a, lim_a = np.concatenate(val_parts), np.concatenate(lim_parts)
+    out.extend(
+        TimingViolation(kinds[c], i, tt, v, lm)
+        for i, c, tt, v, lm in zip(
+            idx[order].tolist(), code_a[order].tolist(), t[idx[order]].tolist(), val_a[order].tolist(), lim_a[order].tolist()
+        )
+    )
     if max_violations is not None:
         out = out[:max_violations]
     return out
 
 
-def check_schedule(schedule: object, rules: TimingRules, *, pulse_width_s: float) -> list[TimingViolation]:
+def check_schedule(schedule: StepSchedule, rules: TimingRules, *, pulse_width_s: float) -> list[TimingViolation]:
     """Every timing violation of a :class:`~needle_core.steps.StepSchedule` (see :func:`check_steps`)."""
-    times = getattr(schedule, "times_s")
-    dirs = getattr(schedule, "directions")
-    return check_steps(times, dirs, rules, pulse_width_s=pulse_width_s)
+    return check_steps(schedule.times_s, schedule.directions, rules, pulse_width_s=pulse_width_s)
 
 
 def raise_on_violation(violations: list[TimingViolation], *, motor: str, rules: TimingRules) -> None:

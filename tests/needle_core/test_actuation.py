@@ -282,3 +282,13 @@ def test_motor_rate_limit_distinct_from_the_joint_limit() -> None:
     plan = plan_pulses(traj, profile=slow, mechanism=None, policy="time_scale")
     assert plan.time_scale == pytest.approx(1.5, rel=1e-8)
     assert np.max(np.abs(plan.schedules["stage"].times_s - _eq38_closed_form(7.5))) < 1e-6
+
+
+def test_start_positions_from_the_motor_counters() -> None:
+    # The stage's counter says 0 and the track starts at 0: accepted; a counter 3 steps
+    # away from the track's start is refused by the solver.
+    traj = stage_traj(T4, 0.05, 5.0)
+    plan = plan_pulses(traj, profile=T4, mechanism=None, start_positions_steps={"stage": 0})
+    assert plan.schedules["stage"].start_position_steps == 0
+    with pytest.raises(TrajectoryError, match="start_position_steps: got 3"):
+        plan_pulses(traj, profile=T4, mechanism=None, start_positions_steps={"stage": 3})

@@ -9,6 +9,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from scipy.optimize import brentq
 
 from needle_core.errors import TrajectoryError
@@ -189,3 +191,38 @@ def test_golden_swim_sweep_matches() -> None:
     assert np.max(np.abs(now.times_s - times)) < US
     # Out, back through zero and home: as many steps each way.
     assert int(np.sum(dirs == 1)) == int(np.sum(dirs == -1)) > 10
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    seed=st.integers(0, 2**31 - 1),
+    k=st.integers(2, 12),
+    scale=st.floats(0.5, 200.0),
+)
+def test_property_vectorised_equals_scalar_and_round_trips(seed: int, k: int, scale: float) -> None:
+    rng = np.random.default_rng(seed)
+    t = np.cumsum(rng.uniform(0.01, 0.5, k))
+    # Some knots exactly on half-step boundaries and some at rest, to hit the edge cases.
+    p = np.round(rng.normal(0.0, scale, k) * 2.0) / 2.0
+    v = rng.normal(0.0, 4.0 * scale, k) * (rng.uniform(size=k) > 0.3)
+    tr = ActuatorTrack(t, p, v)
+    a, b = solve_step_times(tr), solve_step_times_scalar(tr)
+    assert a.times_s.shape == b.times_s.shape and np.array_equal(a.directions, b.directions)
+    if a.times_s.size:
+        assert np.max(np.abs(a.times_s - b.times_s)) < 1e-6
+        assert np.all(np.diff(a.times_s) >= 0.0)
+    samples = np.linspace(t[0], t[-1], 2001)
+    assert np.max(np.abs(positions_from_schedule(a, samples) - evaluate_track(tr, samples))) <= 0.5 + 1e-6
+
+
+def test_arriving_at_rest_on_a_boundary_does_not_step() -> None:
+    # Found by the property test: the derivative's root at the last knot rounds to just
+    # inside the segment; the path only reaches -14.5 (at rest), so no step to -15.
+    tr = ActuatorTrack(
+        np.array([0.30517375, 0.64539977, 1.1309115]),
+        np.array([42.0, 25.5, -14.5]),
+        np.array([-26.31874938, -152.58169068, -0.0]),
+    )
+    a, b = solve_step_times(tr), solve_step_times_scalar(tr)
+    assert a.end_position_steps == b.end_position_steps == -14
+    assert a.times_s.size == 56 and np.all(a.directions == -1)

@@ -303,7 +303,8 @@ def path_bending_energy(xy_m: F64, *, ei_nm2: float, n_segments: int = 64) -> fl
     d = np.diff(q, axis=0)
     ds = s[-1] / n_segments
     turn = np.arctan2(d[:-1, 0] * d[1:, 1] - d[:-1, 1] * d[1:, 0], np.sum(d[:-1] * d[1:], axis=1))
-    return float(0.5 * ei_nm2 * np.sum(turn * turn) / ds)
+    # The n - 1 interior vertices stand for n - 1 of the n segment lengths: scale to the whole path.
+    return float(0.5 * ei_nm2 * np.sum(turn * turn) / ds * n_segments / (n_segments - 1))
 
 
 def build(
@@ -315,7 +316,7 @@ def build(
     tf_s: float,
     a_goal: F64 | None = None,
     n_via: int = 16,
-    energy_samples: int = 64,
+    energy_samples: int = 256,
 ) -> PlannedTrajectory:
     """Plan one strategy for duration ``tf_s`` (no limit checks: see ``plan.plan``).
 
@@ -344,11 +345,7 @@ def build(
     joints = joint_hermite(actuation, act, t0_s=0.0, tf_s=tf_s)
     tip = tip_position(lengths, joints.knot_q)
     heading = np.sum(joints.knot_q[:, 1:], axis=1)
-    if joints.knot_t_s.size >= energy_samples:
-        tip_dense = tip
-    else:
-        dense = joints.sample(np.linspace(0.0, tf_s, energy_samples))
-        tip_dense = tip_position(lengths, dense.q)
+    tip_dense = tip_position(lengths, joints.sample(np.linspace(0.0, tf_s, energy_samples)).q)
     energy = path_bending_energy(tip_dense, ei_nm2=prof.flexural_rigidity_nm2)
     return PlannedTrajectory(
         strategy=strategy,

@@ -139,7 +139,7 @@ def actuation(config: CaseConfig) -> tuple[_F64, _F64, _F64]:
     t_s : (m,), q : (m, 3), qd : (m, 3)
     """
     n = int(round(config.duration_s / config.dt_s)) + 1
-    t = np.arange(n) * config.dt_s
+    t: _F64 = np.arange(n, dtype=np.float64) * config.dt_s
     w1, w2 = 4 * math.pi / 32, 4 * math.pi / 16
     amp = config.amplitude_rad
     acc = np.column_stack(

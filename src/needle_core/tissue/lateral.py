@@ -297,9 +297,9 @@ class LateralModel:
     def _solve(self, matrix: _F64, b: _F64) -> _F64:
         if not self.cache_factors:
             # Baseline for the benchmark: assemble and solve densely every step.
-            return np.linalg.solve(matrix, b)
+            return np.asarray(np.linalg.solve(matrix, b), dtype=np.float64)
         x, _info = _dpotrs(matrix, b, lower=1)
-        return x
+        return np.asarray(x, dtype=np.float64)
 
     def step(
         self,
@@ -318,7 +318,7 @@ class LateralModel:
         depth = node_xy_m[1:, 0] - surface_x_m
         cells = np.floor(depth * self._inv_cell).astype(np.intp)
         inside = (depth >= 0.0) & (cells < self.cut_cells)
-        ai = np.flatnonzero(inside)
+        ai = inside.nonzero()[0]
         dt_key = int(round(dt_s * 1e9))
         b = np.zeros(2 * n_free) if extra_load is None else extra_load.copy()
         if ai.shape[0] == 0:
@@ -327,7 +327,7 @@ class LateralModel:
             else:
                 pat = self._pattern((b"", dt_key), ai, ai, dt_s)
                 self.x_free = self._solve(pat.matrix, b)
-            return self._result(np.zeros(n_free), 0.0, 0)
+            return self._result(np.zeros(n_free + 1), 0.0, 0)
         c = cells[ai]
         lay = self.cell_layer[c]
         if lay.min() < 0:
@@ -358,21 +358,24 @@ class LateralModel:
         self.dash[c] = d_new
         self.u_last[c] = u
         self.t_touch[c] = t_s
-        forces = np.zeros(n_free)
-        forces[ai] = -f_tissue
+        forces = np.zeros(n_free + 1)
+        forces[ai + 1] = -f_tissue
         stored = 0.5 * float(pat.ds_e1 @ (u * u) + pat.ds_e2 @ (spring2 * spring2))
         return self._result(forces, stored, int(ai.shape[0]))
 
     def _result(self, forces: _F64, stored: float, n_active: int) -> LateralResult:
+        """``forces`` has one entry per node, the clamp's (0) first."""
         x = self.x_free
-        w = np.concatenate(([0.0], x[0::2]))
+        w = np.empty(self.beam.n_nodes)
+        w[0] = 0.0
+        w[1:] = x[0::2]
         return LateralResult(
             w_m=w,
             tip_deflection_m=float(x[-2]),
             tip_rotation_rad=float(x[-1]),
-            node_force_n=np.concatenate(([0.0], forces)),
+            node_force_n=forces,
             lateral_force_n=float(forces.sum()),
-            bending_energy_j=self.beam.bending_energy_j(x),
+            bending_energy_j=0.5 * float(x @ (self.beam.k_free @ x)),
             stored_energy_j=stored,
             dissipated_j=self.dissipated_j,
             work_j=self.work_j,

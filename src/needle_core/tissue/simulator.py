@@ -12,6 +12,11 @@ Dynamics decision
     kHz range, so inertia is negligible at these speeds and the beam is solved in
     equilibrium with the tissue every step (lateral.py).
 
+    The needle slides along its track at the stage velocity qd[0]: that is the
+    relative velocity of the friction law (the links' rotation moves the shaft
+    sideways, into the SLS cells, and only to second order along the track).
+    Axial forces are resolved along the insertion axis x, as TissueState states them.
+
     The forces the tissue puts on the needle come back as joint loads
     tau = sum_i J_i^T F_i (the generalised force of the tissue, one Jacobian per
     point of application; kinematics.jacobian for a tip force): an actuator that
@@ -119,8 +124,9 @@ def inserted_lengths_m(
     pts = joints_m.tolist()
     segs = []
     for (x0, y0), (x1, y1) in zip(pts[:-1], pts[1:]):
-        dx = x1 - x0
-        segs.append((x0, dx if abs(dx) > 1e-15 else 1e-15, math.hypot(dx, y1 - y0)))
+        dx = abs(x1 - x0)
+        # Arc length per unit of x along this straight segment.
+        segs.append((min(x0, x1), max(x0, x1), math.hypot(x1 - x0, y1 - y0) / dx if dx > 1e-15 else 0.0))
     per_layer: list[float] = []
     per_seg = [0.0] * len(segs)
     for k, layer in enumerate(tissue.layers):
@@ -131,12 +137,11 @@ def inserted_lengths_m(
         a = surface_x_m + layer.start_depth_m
         b = surface_x_m + hi_depth
         total = 0.0
-        for i, (x0, dx, length) in enumerate(segs):
-            t_a = min(max((a - x0) / dx, 0.0), 1.0)
-            t_b = min(max((b - x0) / dx, 0.0), 1.0)
-            inside = abs(t_b - t_a) * length
-            per_seg[i] += inside
-            total += inside
+        for i, (lo, hi, per_x) in enumerate(segs):
+            span = min(hi, b) - max(lo, a)
+            if span > 0.0:
+                per_seg[i] += span * per_x
+                total += span * per_x
         per_layer.append(total)
     return per_layer, per_seg
 
@@ -195,6 +200,8 @@ class TissueSimulator:
         self.lateral = LateralModel(
             beam=self.beam, tissue=tissue, cell_m=config.cell_m, cache_factors=config.cache_factors
         )
+        self._node_rows = 1 + self.beam.node_link
+        self._node_offsets = self.beam.node_offset_m[:, None]
         n_rev = rig.n_revolute
         self._node_mask = np.array(
             [(self.beam.node_link[1:] >= j).astype(np.float64) for j in range(n_rev)]
@@ -221,7 +228,11 @@ class TissueSimulator:
         InputError
             Non-finite time or joint values (naming the field), or time going backwards.
         """
-        if isinstance(t_s, bool) or not isinstance(t_s, (int, float)) or not math.isfinite(t_s):
+        try:
+            t_s = float(t_s)
+        except (TypeError, ValueError):
+            raise InputError("t_s", t_s, "must be a finite time in s") from None
+        if not math.isfinite(t_s):
             raise InputError("t_s", t_s, "must be a finite time in s")
         try:
             both = np.array((q, qd), dtype=np.float64)
@@ -268,7 +279,8 @@ class TissueSimulator:
         ax = self.axial.update(t_s=t_s, depth_m=rigid.x_m - surface, v_mps=v, a_mps2=a, inserted_m=per_layer)
         beam = self.beam
         nl = beam.node_link
-        nodes_xy = joints[1 + nl] + beam.node_offset_m[:, None] * np.column_stack((cos_phi[nl], sin_phi[nl]))
+        dirs = np.column_stack((cos_phi, sin_phi))
+        nodes_xy = joints[self._node_rows] + self._node_offsets * dirs[nl]
         lat = self.lateral.step(t_s=t_s, dt_s=dt, node_xy_m=nodes_xy, surface_x_m=surface)
         w_tip = lat.tip_deflection_m
         tip = TipPose(

@@ -90,3 +90,11 @@ def test_config_ranges() -> None:
     with pytest.raises(ConfigError) as e:
         TissueNodeConfig(seed=-1)
     assert e.value.field == "seed"
+
+
+def test_the_tissue_core_does_not_import_ros() -> None:
+    import subprocess
+    import sys
+
+    code = "import sys, needle_core.tissue, needle_core.tissue.runner; assert 'rclpy' not in sys.modules"
+    subprocess.run([sys.executable, "-c", code], check=True)

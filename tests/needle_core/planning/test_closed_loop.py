@@ -1,0 +1,120 @@
+"""The ROS-free insertion controller against an ideal rig (tests/needle_core/planning/rig_sim.py)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from rig_sim import IdealRig
+
+from needle_core.planning import Planner, PlannerConfig
+from needle_core.planning.closed_loop import ControllerConfig, InsertionController, Phase, blend
+from needle_core.trajectory import check_limits, rest_to_rest
+
+PROTO = Planner(config=PlannerConfig(profile="prototype"))
+TARGET = np.array([0.21, 0.0015])
+DT = 0.02
+
+
+def run(closed: bool, *, offset=(0.0, 0.001), dropout=None, cancel_at=None, t_max=15.0, **cfg):
+    rig = IdealRig(PROTO.profile.geometry.lengths_m, PROTO.home_q(), offset_m=offset)
+    rig.tip_dropout_after_s = dropout
+    ctrl = InsertionController(planner=PROTO, target_xy_m=TARGET, duration_s=2.0, strategy="",
+                               config=ControllerConfig(closed_loop=closed, **cfg))
+    t = 0.0
+    outs = [ctrl.start(rig.observe(t))]
+    rig.accept(outs[-1].publish)
+    while outs[-1].outcome is None and t < t_max:
+        t = round(t + DT, 10)
+        outs.append(ctrl.cancel(rig.observe(t)) if cancel_at is not None and t >= cancel_at else ctrl.step(rig.observe(t)))
+        rig.accept(outs[-1].publish)
+    return rig, outs, t
+
+
+def check_published(rig: IdealRig) -> None:
+    """Every trajectory within limits; each replacement continuous in q and qd at its start."""
+    lim, names = PROTO.profile.limits, PROTO.profile.joint_names
+    for prev, cur in zip(rig.running, rig.running[1:]):
+        s_old = prev.joints.sample(cur.t0_s - prev.t0_s)
+        np.testing.assert_allclose(cur.joints.knot_q[0], s_old.q, atol=1e-9)
+        np.testing.assert_allclose(cur.joints.knot_qd[0], s_old.qd, atol=1e-9)
+    for p in rig.running:
+        assert check_limits(p.joints, limits=lim, names=names) == []
+
+
+def test_open_loop_is_off_by_the_offset() -> None:
+    rig, outs, t = run(False)
+    o = outs[-1].outcome
+    assert o is not None and not o.success
+    assert len(rig.running) == 1
+    assert o.error_m == pytest.approx(0.001, abs=1e-9)  # FK lands on the target; the true tip is 1 mm off
+    assert "open loop: tip error 0.001 m" in o.message
+
+
+def test_closed_loop_corrects_the_offset() -> None:
+    rig, outs, t = run(True)
+    o = outs[-1].outcome
+    assert o is not None and o.success, o.message
+    true_tip = rig.true_tip(t)
+    assert math.hypot(*(true_tip - TARGET)) < 1e-6
+    assert len(rig.running) >= 2
+    check_published(rig)
+    phases = [x.feedback.phase for x in outs]
+    assert phases[0] == Phase.INSERTING and phases[-1] == Phase.DONE
+    prog = [x.feedback.progress for x in outs]
+    assert all(b >= a for a, b in zip(prog, prog[1:])) and prog[-1] == 1.0
+
+
+def test_stale_pose_holds_then_aborts() -> None:
+    rig, outs, t = run(True, dropout=0.5, stale_pose_timeout_s=0.2, max_hold_s=0.6)
+    phases = [x.feedback.phase for x in outs]
+    assert Phase.HOLDING in phases
+    o = outs[-1].outcome
+    assert not o.success and "tip pose stale" in o.message and "max_hold_s 0.6 s" in o.message
+    check_published(rig)
+    stop = rig.running[-1]
+    np.testing.assert_allclose(stop.joints.knot_qd[-1], 0.0, atol=1e-12)
+    # aborted within the bounded hold: dropout + timeout + hold + a tick or two
+    assert t <= 0.5 + 0.2 + 0.6 + 3 * DT + 1e-9
+
+
+def test_pose_returning_resumes_and_reaches_target() -> None:
+    rig = IdealRig(PROTO.profile.geometry.lengths_m, PROTO.home_q(), offset_m=(0.0, 0.001))
+    ctrl = InsertionController(planner=PROTO, target_xy_m=TARGET, duration_s=2.0, strategy="",
+                               config=ControllerConfig(closed_loop=True, stale_pose_timeout_s=0.2, max_hold_s=5.0))
+    t = 0.0
+    out = ctrl.start(rig.observe(t))
+    rig.accept(out.publish)
+    seen = set()
+    while out.outcome is None and t < 20.0:
+        t = round(t + DT, 10)
+        rig.tip_dropout_after_s = 0.6 if t < 1.5 else None
+        out = ctrl.step(rig.observe(t))
+        rig.accept(out.publish)
+        seen.add(out.feedback.phase)
+    assert Phase.HOLDING in seen and out.outcome.success, out.outcome.message
+    assert math.hypot(*(rig.true_tip(t) - TARGET)) < 1e-6
+    check_published(rig)
+
+
+def test_cancel_stops_at_rest_within_limits() -> None:
+    rig, outs, t = run(True, cancel_at=0.8)
+    o = outs[-1].outcome
+    assert o.message == "cancelled" and not o.success
+    check_published(rig)
+    stop = rig.running[-1]
+    assert stop.t0_s == pytest.approx(0.8 + ControllerConfig(closed_loop=True).splice_lead_s)
+    np.testing.assert_allclose(stop.joints.knot_qd[-1], 0.0, atol=1e-12)
+    assert abs(stop.joints.knot_qd[0, 0]) > 1e-4  # it was moving when cancelled
+
+
+def test_blend_is_old_plus_smoothstep_delta() -> None:
+    old = rest_to_rest(q0=[0.0, 0.0], qf=[0.02, 0.5], tf_s=2.0)
+    delta = np.array([0.001, -0.05])
+    b = blend(old, t_splice_s=0.7, t_end_s=2.5, delta=delta)
+    t = np.linspace(0.7, 3.0, 401)
+    u = np.clip((t - 0.7) / 1.8, 0.0, 1.0)
+    want = old.sample(t).q + (u * u * (3 - 2 * u))[:, None] * delta
+    np.testing.assert_allclose(b.sample(t).q, want, atol=1e-15)
+    np.testing.assert_allclose(b.knot_qd[0], old.sample(0.7).qd, atol=1e-15)

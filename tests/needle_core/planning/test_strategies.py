@@ -1,0 +1,95 @@
+"""Strategies: path shapes, via-points, Hermite knots, bending energy against closed forms."""
+
+from __future__ import annotations
+
+import math
+import sys
+
+import numpy as np
+import pytest
+
+from needle_core.energy import bending_energy_true_curvature
+from needle_core.kinematics import tip_position
+from needle_core.planning import Planner, PlannerConfig, PlanRequest, path_bending_energy
+from needle_core.planning.strategies import joint_hermite, min_energy_path, straight_path, wave_path
+from needle_core.trajectory import rest_to_rest
+
+PROTO = Planner(config=PlannerConfig(profile="prototype"))
+START = np.array([0.2, 0.0])
+TARGET = np.array([0.22, 0.002])
+
+
+def test_core_does_not_import_rclpy() -> None:
+    assert "rclpy" not in sys.modules
+
+
+def test_arc_energy_is_ei_length_over_twice_radius_squared() -> None:
+    radius, ei = 0.5, 138.0
+    ang = np.linspace(0.0, 0.2, 5001)
+    arc = radius * np.column_stack((np.sin(ang), 1.0 - np.cos(ang)))
+    # U = EI/2 * kappa^2 * length = EI/2 * (1/R)^2 * R * 0.2
+    assert path_bending_energy(arc, ei_nm2=ei) == pytest.approx(0.5 * ei * 0.2 / radius, rel=1e-3)
+    assert path_bending_energy(np.column_stack((np.linspace(0, 1, 50), np.linspace(0, 2, 50))), ei_nm2=ei) == pytest.approx(0.0, abs=1e-9)
+
+
+def test_wave_path_is_eq_3_5_shape_through_the_target() -> None:
+    pts, path = wave_path(START, TARGET)
+    k = 2.0 * math.pi / 0.15
+    assert path.k == pytest.approx(k)
+    assert path.c1 == pytest.approx(path.c2)  # Eq 3.5: c1 = c2 (both 1 before scaling)
+    x = np.linspace(0.001, 0.02, 7)
+    p = pts(x / 0.02)
+    np.testing.assert_allclose(p[:, 0], START[0] + x, atol=1e-15)
+    np.testing.assert_allclose(p[:, 1], path.c1 * (x + x * x) * np.sin(k * x), atol=1e-15)
+    np.testing.assert_allclose(pts(np.array([1.0]))[0], TARGET, atol=1e-15)
+
+
+def test_wave_rejects_a_target_not_ahead() -> None:
+    r = PROTO.plan(PlanRequest(target_x_m=0.2, target_y_m=0.001, strategy="wave", duration_s=2.0))
+    assert not r.success and r.message.startswith("target.x: got 0.2, strategy wave follows y(x) forward")
+
+
+@pytest.mark.parametrize("strategy", ["spline", "wave", "min_energy"])
+def test_tip_passes_every_via_point(strategy: str) -> None:
+    r = PROTO.plan(PlanRequest(target_x_m=TARGET[0], target_y_m=TARGET[1], duration_s=2.0, strategy=strategy))
+    assert r.success, r.message
+    p = r.planned
+    n_via = PROTO.config.n_via
+    u = np.linspace(0.0, 1.0, n_via + 1)
+    if strategy == "spline":
+        path = straight_path(START, TARGET)
+    elif strategy == "wave":
+        path, _ = wave_path(START, TARGET)
+    else:
+        path, _ = min_energy_path(START, TARGET, ei_nm2=PROTO.profile.flexural_rigidity_nm2,
+                                  link_lengths_m=PROTO.profile.geometry.link_lengths_m)
+    want = path(u * u * (3.0 - 2.0 * u))
+    a = p.actuator.sample(u * 2.0)
+    q, _ = PROTO.actuation.to_joints(a.q, a.qd)
+    got = tip_position(PROTO.profile.geometry.lengths_m, q)
+    np.testing.assert_allclose(got, want, atol=1e-9)
+
+
+def test_wave_energy_matches_eq_4_6_true_curvature() -> None:
+    r = PROTO.plan(PlanRequest(target_x_m=TARGET[0], target_y_m=TARGET[1], duration_s=2.0, strategy="wave"))
+    _, path = wave_path(START, TARGET)
+    exact = bending_energy_true_curvature(c1=path.c1, c2=path.c2, k=path.k, depth_m=0.02,
+                                          ei_nm2=PROTO.profile.flexural_rigidity_nm2)
+    assert r.planned.bending_energy_j == pytest.approx(exact, rel=0.03)
+
+
+def test_min_energy_costs_less_than_the_wave() -> None:
+    e = {}
+    for s in ("wave", "min_energy"):
+        r = PROTO.plan(PlanRequest(target_x_m=TARGET[0], target_y_m=TARGET[1], duration_s=2.0, strategy=s))
+        e[s] = r.planned.bending_energy_j
+    assert e["min_energy"] < e["wave"]
+
+
+def test_joint_hermite_finite_differences_match_velocities() -> None:
+    act = rest_to_rest(q0=[0.0, 0.0], qf=[0.02, 0.9], tf_s=1.5)
+    j = joint_hermite(PROTO.actuation, act, t0_s=0.0, tf_s=1.5)
+    h = 1e-6
+    t = j.knot_t_s[1:-1]
+    fd = (j.sample(t + h).q - j.sample(t - h).q) / (2 * h)
+    np.testing.assert_allclose(j.knot_qd[1:-1], fd, atol=1e-7)
