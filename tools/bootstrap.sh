@@ -46,3 +46,11 @@ if [ "$(cat "$VENV/.stamp-colcon" 2>/dev/null)" != "$colcon_stamp" ] || [ ! -x "
   echo "$colcon_stamp" > "$VENV/.stamp-colcon"
   echo "bootstrap: workspace built in $(( $(date +%s) - t0 )) s"
 fi
+
+# colcon's symlink install of an ament_python package leaves an egg-link to
+# build/<pkg> that only `. install/setup.sh` would put on sys.path; a .pth
+# does it for every process of the venv, so nothing needs sourcing.
+site=$("$VENV/bin/python" -c 'import sysconfig; print(sysconfig.get_paths()["purelib"])')
+pth="$site/needle_workspace.pth"
+want=$(for p in needle_planner needle_driver needle_sim; do echo "$ROOT/build/$p"; done)
+if [ "$(cat "$pth" 2>/dev/null)" != "$want" ]; then echo "$want" > "$pth"; fi

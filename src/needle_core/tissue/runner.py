@@ -7,6 +7,9 @@ q and qd linearly between the previous sample and this one. Stepping on the
 samples' stamps (not on wall time) makes a run with ``use_sim_time`` a pure
 function of the messages: deterministic, and replayable from a bag.
 
+Outputs are due once per publish period of physics time (``publish_due``); the
+tip pose then goes through the sensor model (noise, latency in publish periods).
+
 A sample is validated whole before any of it is used: unknown or missing joint
 names, a length mismatch, a non-finite value or a stamp before the last accepted
 one raise :class:`InputError` naming the field, and change nothing.
@@ -114,6 +117,7 @@ class TissueRunner:
         self._grid_k = 0
         self.steps = 0
         self.rejected = 0
+        self._next_publish_s = -math.inf
 
     def validate(
         self, *, t_s: float, names: Sequence[str], positions: Sequence[float], velocities: Sequence[float]
@@ -193,6 +197,19 @@ class TissueRunner:
             n += 1
         self.steps += n
         return n
+
+    def publish_due(self) -> bool:
+        """True once per publish period of *physics* time (then the outputs should go out).
+
+        Deciding on the physics time, not a wall-clock timer, keeps what is published
+        a pure function of the joint-state messages (and so replayable).
+        """
+        out = self.latest
+        if out is None or out.t_s < self._next_publish_s - 1e-9:
+            return False
+        period = 1.0 / self.config.publish_rate_hz
+        self._next_publish_s = (math.floor(out.t_s / period + 1e-6) + 1) * period
+        return True
 
     def measure(self) -> tuple[float, TipPose] | None:
         """The tip pose as the sensor reports it now (noise, latency), or None while filling."""

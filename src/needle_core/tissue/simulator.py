@@ -105,13 +105,13 @@ class TissueOutput(NamedTuple):
 
 
 def inserted_lengths_m(
-    joints_m: _F64, *, surface_x_m: float, tissue: TissueProfile, deepest_m: float, punctured: int
+    joints_m: _F64 | Sequence[Sequence[float]], *, surface_x_m: float, tissue: TissueProfile, deepest_m: float, punctured: int
 ) -> tuple[list[float], list[float]]:
     """Needle length inside each cut layer, and per segment (arc length, m).
 
     Parameters
     ----------
-    joints_m : ndarray, shape (n + 2, 2)
+    joints_m : ndarray or nested list, shape (n + 2, 2)
         FkResult.joints_m: the needle polyline from the carrier's rear to the tip.
     punctured : int
         Layers ``[0, punctured)`` are open; the track ends at ``deepest_m`` past the surface.
@@ -121,7 +121,7 @@ def inserted_lengths_m(
     per_layer : list of float, length n_layers
     per_segment : list of float, length n + 1 (carrier, then each revolute link)
     """
-    pts = joints_m.tolist()
+    pts = joints_m.tolist() if isinstance(joints_m, np.ndarray) else joints_m
     segs = []
     for (x0, y0), (x1, y1) in zip(pts[:-1], pts[1:]):
         dx = abs(x1 - x0)
@@ -193,6 +193,7 @@ class TissueSimulator:
         self.tissue = tissue
         self.config = config
         self.lengths_m = rig.geometry.lengths_m
+        self._lengths_list: list[float] = self.lengths_m.tolist()
         self.beam = BeamModel(
             link_lengths_m=rig.geometry.link_lengths_m, ei_nm2=rig.flexural_rigidity_nm2, element_m=config.element_m
         )
@@ -243,7 +244,6 @@ class TissueSimulator:
             both = np.array(
                 (check_q(q, self.rig.n_joints, field="q"), check_q(qd, self.rig.n_joints, field="qd"))
             )
-        qa, qda = both[0], both[1]
         if self.t_last_s is not None:
             if t_s < self.t_last_s:
                 raise InputError(
@@ -257,39 +257,45 @@ class TissueSimulator:
         else:
             self.t_start_s = t_s
             dt = 1.0 / self.config.rate_hz
-        v = float(qda[0])
+        v = float(both[1, 0])
         a = (v - self.v_last_mps) / dt if self.t_last_s is not None else 0.0
-        phi = np.cumsum(qa[1:])
-        cos_phi, sin_phi = np.cos(phi), np.sin(phi)
-        lengths = self.lengths_m
-        joints = np.empty((lengths.shape[0] + 1, 2))
-        joints[0] = (qa[0], 0.0)
-        joints[1] = (qa[0] + lengths[0], 0.0)
-        joints[2:, 0] = joints[1, 0] + np.cumsum(lengths[1:] * cos_phi)
-        joints[2:, 1] = np.cumsum(lengths[1:] * sin_phi)
-        rigid = TipPose(float(joints[-1, 0]), float(joints[-1, 1]), float(phi[-1]) if phi.size else 0.0)
+        # The polyline in plain floats: for three or four bodies this beats numpy's call overhead.
+        q_list = both[0].tolist()
+        lengths = self._lengths_list
+        x = q_list[0] + lengths[0]
+        y = 0.0
+        pts = [[q_list[0], 0.0], [x, 0.0]]
+        phi = 0.0
+        cs: list[list[float]] = []
+        for length, angle in zip(lengths[1:], q_list[1:]):
+            phi += angle
+            c, sn = math.cos(phi), math.sin(phi)
+            cs.append([c, sn])
+            x += length * c
+            y += length * sn
+            pts.append([x, y])
+        joints = np.array(pts)
+        cos_last, sin_last = cs[-1] if cs else (1.0, 0.0)
+        rigid = TipPose(x, y, phi)
         surface = self.tissue.surface_x_m
         per_layer, per_seg = inserted_lengths_m(
-            joints,
+            pts,
             surface_x_m=surface,
             tissue=self.tissue,
             deepest_m=self.axial.deepest_m,
             punctured=self.axial.next_layer,
         )
         ax = self.axial.update(t_s=t_s, depth_m=rigid.x_m - surface, v_mps=v, a_mps2=a, inserted_m=per_layer)
-        beam = self.beam
-        nl = beam.node_link
-        dirs = np.column_stack((cos_phi, sin_phi))
-        nodes_xy = joints[self._node_rows] + self._node_offsets * dirs[nl]
+        nodes_xy = joints[self._node_rows] + self._node_offsets * np.array(cs)[self.beam.node_link]
         lat = self.lateral.step(t_s=t_s, dt_s=dt, node_xy_m=nodes_xy, surface_x_m=surface)
         w_tip = lat.tip_deflection_m
         tip = TipPose(
-            rigid.x_m - w_tip * float(sin_phi[-1]),
-            rigid.y_m + w_tip * float(cos_phi[-1]),
+            rigid.x_m - w_tip * sin_last,
+            rigid.y_m + w_tip * cos_last,
             rigid.heading_rad + lat.tip_rotation_rad,
         )
         self.lateral.cut_to(deepest_m=self.axial.deepest_m, tip_y_m=tip.y_m)
-        out = self._output(t_s=t_s, v=v, joints=joints, tip=tip, rigid=rigid, ax=ax, lat=lat,
+        out = self._output(t_s=t_s, v=v, pts=pts, tip=tip, rigid=rigid, ax=ax, lat=lat,
                            nodes_xy=nodes_xy, per_seg=per_seg)
         self.t_last_s = t_s
         self.v_last_mps = v
@@ -301,7 +307,7 @@ class TissueSimulator:
         *,
         t_s: float,
         v: float,
-        joints: _F64,
+        pts: list[list[float]],
         tip: TipPose,
         rigid: TipPose,
         ax: AxialForces,
@@ -312,10 +318,9 @@ class TissueSimulator:
         # Points of application: the tip (stiffness + cutting, along -x), each
         # segment's inserted part (its share of the friction, at the middle of that
         # part) and the beam nodes (the SLS reaction, along y).
-        n_rev = joints.shape[0] - 2
+        n_rev = len(pts) - 2
         fx_tip = -(ax.stiffness_n + ax.cutting_n)
         total_in = sum(per_seg)
-        pts = joints.tolist()
         fric: list[tuple[int, float, float]] = []  # (segment, y of application, fx)
         if total_in > 0.0:
             for k, length in enumerate(per_seg):

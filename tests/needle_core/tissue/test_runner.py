@@ -98,3 +98,15 @@ def test_the_tissue_core_does_not_import_ros() -> None:
 
     code = "import sys, needle_core.tissue, needle_core.tissue.runner; assert 'rclpy' not in sys.modules"
     subprocess.run([sys.executable, "-c", code], check=True)
+
+
+def test_outputs_are_due_once_per_publish_period_of_physics_time() -> None:
+    r = TissueRunner(TissueNodeConfig(publish_rate_hz=50.0))
+    due = []
+    for k in range(0, 501):
+        t = 10.0 + k / 500.0
+        r.accept(t_s=t, names=NAMES, positions=[0.0, 0.0, 0.0])
+        if r.publish_due():
+            due.append(round(r.latest.t_s, 6))
+    # 1 s of physics at 50 Hz: 10.00, 10.02, ..., 11.00.
+    assert due == [round(10.0 + 0.02 * i, 6) for i in range(51)]
