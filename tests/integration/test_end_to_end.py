@@ -19,7 +19,7 @@ from pathlib import Path
 import pytest
 from rosutil import PYTHON, VENV, allocate_domain_id, ros_env, wait_for
 
-TARGET = (0.235, 0.003)
+TARGET = (0.235, 0.002)
 
 
 @pytest.fixture
