@@ -23,13 +23,20 @@ nothing is absorbed silently:
     or ``position_after`` differs from ``position_before + sum(directions)``.
 ``rules_mismatch``
     The chunk was built for weaker timing rules than the profile's.
+``abort_late``
+    An abort arrived after its cut: steps due between the cut and its arrival
+    were already executed (counted per motor as ``after_cut``).
+``malformed``
+    Offsets not finite, negative or decreasing, directions other than +1/-1,
+    or as many directions as offsets not given: the chunk is dropped whole (a
+    driver would not know what to emit).
 """
 
 from __future__ import annotations
 
 from collections import deque
 from dataclasses import dataclass, field
-from typing import NamedTuple
+from typing import Callable, NamedTuple
 
 import numpy as np
 from numpy.typing import NDArray
@@ -45,6 +52,7 @@ __all__ = [
     "ReceivedChunk",
     "Violation",
     "MotorCounters",
+    "AbortResult",
     "JointSample",
     "HardwareModel",
     "stage_thrust_n",
@@ -60,7 +68,12 @@ VIOLATION_KINDS: tuple[str, ...] = (
     "sequence_gap",
     "position_mismatch",
     "rules_mismatch",
+    "malformed",
+    "abort_late",
 )
+# Executed steps are remembered this long, to count those an abort arrived too late to drop (s).
+_EXECUTED_MEMORY_S = 1.0
+_Add = Callable[[str, str], None]  # records one violation: (kind, message)
 # Window over which the executed step rate is measured for the velocity (s).
 VELOCITY_WINDOW_S = 0.02
 
@@ -100,6 +113,15 @@ class MotorCounters(NamedTuple):
     lost: int
     aborted: int
     pending: int
+    after_cut: int = 0
+
+
+class AbortResult(NamedTuple):
+    """What an abort did: queued steps dropped, steps already executed past the cut, and a message."""
+
+    dropped: int
+    late_steps: int
+    message: str
 
 
 class JointSample(NamedTuple):
@@ -129,6 +151,28 @@ def stage_thrust_n(stage: MotorProfile, thrust_model: str | None) -> float:
     return replace(stage, thrust_model=thrust_model).thrust_n
 
 
+def _malformed(chunk: ReceivedChunk) -> str:
+    """Why the chunk cannot be executed at all ('' if it can)."""
+    off = np.asarray(chunk.step_offsets_s, dtype=np.float64).reshape(-1)
+    d = np.asarray(chunk.directions).reshape(-1)
+    if off.shape != d.shape:
+        return f"directions: {d.shape[0]} values for {off.shape[0]} step_offsets"
+    if not np.isfinite(chunk.start_time_s):
+        return f"start_time: got {chunk.start_time_s!r}, must be finite"
+    if off.size and not np.all(np.isfinite(off)):
+        k = int(np.flatnonzero(~np.isfinite(off))[0])
+        return f"step_offsets[{k}]: got {float(off[k])!r}, must be finite"
+    if off.size and off[0] < 0.0:
+        return f"step_offsets[0]: got {float(off[0])!r} s, must be >= 0"
+    if off.size > 1 and np.any(np.diff(off) < 0.0):
+        k = int(np.flatnonzero(np.diff(off) < 0.0)[0]) + 1
+        return f"step_offsets[{k}]: {float(off[k])!r} s before the previous {float(off[k - 1])!r} s; must not decrease"
+    if d.size and not np.all((d == 1) | (d == -1)):
+        k = int(np.flatnonzero((d != 1) & (d != -1))[0])
+        return f"directions[{k}]: got {int(d[k])}, expected +1 or -1"
+    return ""
+
+
 @dataclass
 class _Motor:
     profile: MotorProfile
@@ -147,6 +191,8 @@ class _Motor:
     abort_at_s: float | None = None
     abort_id: int = -1
     recent: deque[tuple[float, int]] = field(default_factory=deque)
+    executed_log: deque[tuple[float, int]] = field(default_factory=deque)
+    after_cut: int = 0
 
 
 class HardwareModel:
@@ -189,6 +235,12 @@ class HardwareModel:
             out.append(Violation(kind, chunk.motor, chunk.trajectory_id, chunk.sequence, message))
 
         self._check_sequence(m, chunk, add)
+        problem = _malformed(chunk)
+        if problem:
+            add("malformed", problem)
+            for v in out:
+                self.violations[v.kind] += 1
+            return out
         times = chunk.start_time_s + np.asarray(chunk.step_offsets_s, dtype=np.float64)
         dirs = np.asarray(chunk.directions, dtype=np.int8)
         if m.abort_at_s is not None and chunk.trajectory_id <= m.abort_id:
@@ -222,7 +274,7 @@ class HardwareModel:
             self.violations[v.kind] += 1
         return out
 
-    def _check_sequence(self, m: _Motor, chunk: ReceivedChunk, add) -> None:  # type: ignore[no-untyped-def]
+    def _check_sequence(self, m: _Motor, chunk: ReceivedChunk, add: _Add) -> None:
         if chunk.trajectory_id != m.trajectory_id:
             if chunk.trajectory_id < m.trajectory_id:
                 add("sequence_gap", f"trajectory_id: got {chunk.trajectory_id}, older than the running {m.trajectory_id}")
@@ -238,7 +290,7 @@ class HardwareModel:
         m.sequence = max(m.sequence, chunk.sequence)
 
     def _check_timing(self, m: _Motor, times: NDArray[np.float64], dirs: NDArray[np.int8],
-                      pulse_width_s: float, add) -> None:  # type: ignore[no-untyped-def]
+                      pulse_width_s: float, add: _Add) -> None:
         # Prefix the previous step so the pair across the chunk boundary is checked;
         # drop findings that concern the prefix alone (it was checked with its own chunk).
         if m.last_time_s is not None:
@@ -253,14 +305,20 @@ class HardwareModel:
                 continue
             add(tv.kind.value, f"{m.profile.driver}: {tv.message()}")
 
-    def abort(self, *, at_s: float, trajectory_id: int) -> int:
+    def abort(self, *, at_s: float, trajectory_id: int) -> AbortResult:
         """Drop queued steps at or after ``at_s`` of trajectories up to ``trajectory_id``.
 
-        Returns the number of steps dropped. Later chunks of those trajectories
-        lose their steps at or after ``at_s`` too (they were sent before the abort).
+        Later chunks of those trajectories lose their steps at or after ``at_s``
+        too (they were sent before the abort). Steps at or after ``at_s`` that
+        were already executed (the abort arrived late) are counted, per motor,
+        as ``after_cut`` and as one ``abort_late`` violation.
         """
         dropped = 0
+        late = 0
         for m in self._motors.values():
+            n_late = sum(1 for t, _ in m.executed_log if t >= at_s)
+            m.after_cut += n_late
+            late += n_late
             keep_t: deque[float] = deque()
             keep_d: deque[int] = deque()
             for t, d in zip(m.times, m.dirs):
@@ -275,7 +333,15 @@ class HardwareModel:
             m.abort_at_s, m.abort_id = at_s, max(m.abort_id, trajectory_id)
             if m.times:
                 m.last_time_s, m.last_dir = m.times[-1], m.dirs[-1]
-        return dropped
+            elif m.executed_log:
+                m.last_time_s, m.last_dir = m.executed_log[-1]
+            else:
+                m.last_time_s, m.last_dir = None, 0
+        message = ""
+        if late:
+            self.violations["abort_late"] += 1
+            message = f"abort for t >= {at_s:.6f} s arrived late: {late} step(s) at or after the cut already executed"
+        return AbortResult(dropped, late, message)
 
     # ---------------------------------------------------------------- time
     def advance(self, now_s: float) -> None:
@@ -292,14 +358,17 @@ class HardwareModel:
                 m.position += d
                 m.executed += 1
                 m.recent.append((t, d))
+                m.executed_log.append((t, d))
             while m.recent and m.recent[0][0] < now_s - VELOCITY_WINDOW_S:
                 m.recent.popleft()
+            while m.executed_log and m.executed_log[0][0] < now_s - _EXECUTED_MEMORY_S:
+                m.executed_log.popleft()
         del stage
 
     # ---------------------------------------------------------------- output
     def counters(self, motor: str) -> MotorCounters:
         m = self._motors[motor]
-        return MotorCounters(m.received, m.position, m.executed, m.lost, m.aborted, len(m.times))
+        return MotorCounters(m.received, m.position, m.executed, m.lost, m.aborted, len(m.times), m.after_cut)
 
     def motor_rate_steps_per_s(self, motor: str) -> float:
         """Executed step rate over the last :data:`VELOCITY_WINDOW_S` (steps/s, signed)."""

@@ -164,7 +164,7 @@ def test_backlash_holds_the_output_on_reversal():
 def test_abort_drops_queued_and_later_steps():
     hw = HardwareModel(profile=PROFILE)
     hw.receive(chunk(offsets=np.arange(10) * 1e-3), now_s=0.0)
-    assert hw.abort(at_s=1.005, trajectory_id=1) == 5
+    assert hw.abort(at_s=1.005, trajectory_id=1) == (5, 0, "")
     assert hw.receive(chunk(seq=1, start=1.02, offsets=[0.0, 1e-3], before=10), now_s=1.001) == []
     hw.advance(2.0)
     c = hw.counters("stage")
@@ -172,3 +172,32 @@ def test_abort_drops_queued_and_later_steps():
     # A new trajectory starts where the abort left the motor.
     assert hw.receive(chunk(tid=2, seq=0, start=2.1, before=5), now_s=2.0) == []
     assert hw.total_violations == 0
+
+
+def test_malformed_chunks_are_reported_and_dropped_whole():
+    hw = HardwareModel(profile=PROFILE)
+    bad = [
+        (chunk(offsets=[0.0, 1e-3], dirs=[1, 0]), "directions[1]: got 0, expected +1 or -1"),
+        (chunk(seq=1, offsets=[0.0, math.nan]), "step_offsets[1]: got nan"),
+        (chunk(seq=2, offsets=[1e-3, 0.0]), "must not decrease"),
+        (chunk(seq=3, offsets=[-1e-3]), "must be >= 0"),
+        (chunk(seq=4, offsets=[0.0, 1e-3], dirs=[1, 1])._replace(directions=np.array([1], dtype=np.int8)),
+         "directions: 1 values for 2 step_offsets"),
+    ]
+    for c, text in bad:
+        found = hw.receive(c, now_s=0.0)
+        assert [v.kind for v in found] == ["malformed"] and text in found[0].message
+    hw.advance(5.0)
+    assert hw.counters("stage").received == 0 and hw.counters("stage").executed_position == 0
+    assert hw.violations["malformed"] == 5
+
+
+def test_a_late_abort_is_reported_with_the_steps_past_the_cut():
+    hw = HardwareModel(profile=PROFILE)
+    hw.receive(chunk(offsets=np.arange(10) * 1e-3), now_s=0.0)
+    hw.advance(1.0065)  # steps at 1.000 .. 1.006 executed
+    r = hw.abort(at_s=1.004, trajectory_id=1)  # the cut was at 1.004: steps 1.004, 1.005, 1.006 are past it
+    assert (r.dropped, r.late_steps) == (3, 3) and "arrived late: 3 step(s)" in r.message
+    assert hw.violations["abort_late"] == 1 and hw.counters("stage").after_cut == 3
+    hw.advance(2.0)
+    assert hw.counters("stage").executed_position == 7

@@ -90,6 +90,8 @@ class BackendOptions:
         ``sim``: called with every chunk.
     publish_abort : callable or None
         ``sim``: called with (at_s, trajectory_id) on abort.
+    subscriber_count : callable or None
+        ``sim``: how many subscribers the chunks reach; with none, chunks would be lost.
     """
 
     rules: Mapping[str, TimingRules]
@@ -99,6 +101,7 @@ class BackendOptions:
     pad_ahead_s: float = 0.05
     publish_chunk: Callable[[OutgoingChunk], None] | None = None
     publish_abort: Callable[[float, int], None] | None = None
+    subscriber_count: Callable[[], int] | None = None
     lines: Mapping[str, tuple[int | str, int | str]] = field(default_factory=dict)
 
 
@@ -106,12 +109,17 @@ class StepperBackend(Protocol):
     """The calls every backend answers; times are on the driver's node clock (s)."""
 
     name: str
+    min_step_spacing_s: float
+    """Smallest step spacing the backend can emit faithfully (s); 0 if only the sample grid bounds it."""
 
     def open(self) -> None:
         """Acquire the device; raise BackendError saying what is missing."""
 
     def start(self, now_s: float) -> None:
         """Begin streaming; ``now_s`` anchors the output's time base."""
+
+    def ready(self) -> str:
+        """'' if chunks sent now would reach the motors, else why not."""
 
     def check(self, chunk: OutgoingChunk) -> None:
         """Raise BackendError if this backend cannot emit the chunk faithfully."""

@@ -10,8 +10,9 @@ schedule is therefore quantised to the sample grid:
 - the dir line takes the step's level (1 for +1, 0 for -1) ``s = ceil(dir_setup * fs)``
   samples before the rising edge, and only once the previous pulse has been low for
   ``h = ceil(dir_hold * fs)`` samples (the hold after the falling edge);
-- consecutive rising edges are at least ``ceil(min_step_spacing * fs)`` samples
-  apart and the line is low for at least one sample between pulses.
+- the line stays low at least ``ceil(min_step_spacing * fs)`` samples (and at
+  least one) between a falling edge and the next rising edge, the semantics of
+  :mod:`needle_core.timing` (LinuxCNC's ``stepspace``), across blocks too.
 
 Whatever the grid cannot honour raises :class:`~needle_core.errors.TimingError`
 naming the step, the sample numbers and the rule: the renderer never emits a
@@ -124,7 +125,8 @@ def render_block(
             f"pulse_width: {width} samples = {width / fs:.3g} s at {fs:g} Hz is below min_pulse_width "
             f"{rules.min_pulse_width_s:.3g} s"
         )
-    spacing = max(width + 1, samples_for(rules.min_step_spacing_s, fs))
+    low = max(1, samples_for(rules.min_step_spacing_s, fs))
+    spacing = width + low
     setup = samples_for(rules.dir_setup_s, fs)
     hold = samples_for(rules.dir_hold_s, fs)
     rise = np.floor(t * fs + 0.5).astype(np.int64)
@@ -135,6 +137,11 @@ def render_block(
         raise TimingError(
             f"step 0 at sample {int(rise[0])} ({t[0]:.6f} s) is before the stream's write position "
             f"{start_sample}: its deadline has passed"
+        )
+    if last_fall_sample is not None and rise[0] - last_fall_sample < low:
+        raise TimingError(
+            f"step 0 at sample {int(rise[0])} is {int(rise[0] - last_fall_sample)} samples after the previous "
+            f"pulse fell; needs >= {low} low samples at {fs:g} Hz"
         )
     gaps = np.diff(rise)
     bad = np.flatnonzero(gaps < spacing)

@@ -1,0 +1,409 @@
+"""The driver's ROS-free core: trajectories in, validated step chunks out.
+
+:class:`DriverCore` holds everything the driver decides; the lifecycle node only
+feeds it messages, the clock and the publisher count, and publishes what it
+returns. Times are seconds on the node clock (``use_sim_time`` follows
+``/clock``).
+
+Streaming (Klipper's queue-ahead): an accepted trajectory is planned into
+exact step times (:func:`needle_core.actuation.plan_pulses`), cut into chunks
+(:func:`needle_core.actuation.chunk_schedule`), and each chunk is handed to the
+backend ``lead_s`` before it starts. A chunk once sent is committed; aborting
+(e-stop, watchdog, deactivate) drops every step at or after
+``now + ABORT_MARGIN_S`` on both sides (the backend and this core's books), so
+the commanded positions stay exact.
+
+Safety rules enforced here:
+
+- nothing is sent that was not validated: the trajectory by
+  :func:`~needle_core.actuation.validate_trajectory`, every motor's whole step
+  schedule by :func:`~needle_core.timing.check_schedule` and the soft travel
+  limits, every chunk by the backend's own check before it is sent;
+- an e-stop latches: no chunk is sent and every trajectory is rejected until reset;
+- the watchdog: when the trajectory source disappears (no publisher for
+  ``watchdog_timeout_s``) the queued steps are aborted and the motors hold.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from dataclasses import dataclass, field
+from typing import Mapping
+
+import numpy as np
+from numpy.typing import NDArray
+
+from needle_core.actuation import JointTrajectoryData, PulseChunk, chunk_schedule, plan_pulses
+from needle_core.errors import NeedleError
+from needle_core.mechanism import BarMechanism
+from needle_core.profiles import RigProfile, load_profile
+from needle_core.steps import StepSchedule
+from needle_core.timing import check_schedule
+
+from .backends import MOTORS, OutgoingChunk, StepperBackend
+from .config import (
+    LIMIT_POLICIES,
+    DriverConfig,
+    DriverPhase,
+    DriverStatus,
+    MotorReading,
+    SubmitResult,
+    soft_limits_steps,
+)
+
+__all__ = [
+    "ABORT_MARGIN_S",
+    "LIMIT_POLICIES",
+    "DriverConfig",
+    "DriverPhase",
+    "SubmitResult",
+    "MotorReading",
+    "DriverStatus",
+    "DriverCore",
+    "soft_limits_steps",
+]
+
+ABORT_MARGIN_S = 0.02
+"""An abort takes effect this long after it is decided (s): the time the abort
+message has to reach the backend before the first step it drops is due."""
+
+_RATE_WINDOW_S = 0.02  # commanded step rate is measured over this window (s)
+
+
+@dataclass
+class _MotorBook:
+    """One motor's committed steps: what was sent, and what of it is already due."""
+
+    sent_position: int = 0
+    emitted_position: int = 0
+    future: deque[tuple[float, int]] = field(default_factory=deque)
+    recent: deque[tuple[float, int]] = field(default_factory=deque)
+    last_sent_step_s: float = -math.inf
+    pending: deque[PulseChunk] = field(default_factory=deque)  # of the running trajectory
+    sequence: int = 0
+    steps_commanded: int = 0
+
+
+class DriverCore:
+    """The driver's state machine, e-stop latch, watchdog and chunk streaming.
+
+    Parameters
+    ----------
+    config : DriverConfig
+    backend : StepperBackend
+        Already built; opened and started by :meth:`open` and :meth:`start`.
+    profile : RigProfile, optional
+        Defaults to ``load_profile(config.profile)``.
+    initial_steps : mapping of motor to int, optional
+        Where the motors are (steps) when the core is built: open-loop steppers
+        hold their position while the driver is reconfigured. Default 0 (home).
+    last_trajectory_id : int
+        Trajectory ids continue from here, so a consumer never sees an id twice
+        across a reconfiguration.
+    """
+
+    def __init__(self, *, config: DriverConfig, backend: StepperBackend, profile: RigProfile | None = None,
+                 initial_steps: Mapping[str, int] | None = None, last_trajectory_id: int = 0) -> None:
+        self.config = config
+        self.backend = backend
+        self.profile = profile if profile is not None else load_profile(config.profile)
+        self.mechanism = BarMechanism.from_profile(self.profile) if self.profile.coupled else None
+        self.limits_steps = soft_limits_steps(self.profile, self.mechanism)
+        start = dict(initial_steps or {})
+        self._books = {m: _MotorBook(sent_position=int(start.get(m, 0)), emitted_position=int(start.get(m, 0)))
+                       for m in MOTORS}
+        self._streaming = False
+        self._latched = False
+        self._trajectory_id = int(last_trajectory_id)
+        self._t0_s = 0.0
+        self._accepted = 0
+        self._rejected = 0
+        self._last_rejection = ""
+        self._time_scale = 1.0
+        self._chunks_sent = 0
+        self._watchdog_trips = 0
+        self._late_chunks = 0
+        self._no_source_since: float | None = None
+        self._running = False
+        self._rules = {"stage": self.profile.stage.timing, "swim": self.profile.swim.timing}
+        self._motor_profiles = {"stage": self.profile.stage, "swim": self.profile.swim}
+
+    # ---------------------------------------------------------------- lifecycle
+    def open(self) -> None:
+        """Acquire the backend's device (BackendError says what is missing)."""
+        self.backend.open()
+
+    def start(self, now_s: float) -> None:
+        """Begin streaming (lifecycle activate)."""
+        self.backend.start(now_s)
+        self._streaming = True
+
+    def stop(self, now_s: float) -> list[str]:
+        """Bring the motors to rest and stop streaming (lifecycle deactivate)."""
+        events = self._abort(now_s, reason="deactivate") if self._running else []
+        self.backend.stop()
+        self._streaming = False
+        return events
+
+    def close(self) -> None:
+        """Release the backend (lifecycle cleanup)."""
+        self.backend.close()
+
+    # ---------------------------------------------------------------- commanded state
+    def positions_steps(self) -> dict[str, int]:
+        """Commanded motor positions at the end of everything sent (steps)."""
+        return {m: b.sent_position for m, b in self._books.items()}
+
+    def commanded_q(self) -> NDArray[np.float64]:
+        """Joint position at the end of everything sent (m, rad): where a new trajectory starts."""
+        st = self._books["stage"].sent_position * self.profile.stage.units_per_step
+        if self.mechanism is None:
+            # Independent joints have no actuator on this rig: they stay straight.
+            return np.concatenate(([st], np.zeros(self.profile.n_revolute)))
+        phi = self._books["swim"].sent_position * self.profile.swim.units_per_step
+        theta = np.asarray(self.mechanism.joint_angles(phi), dtype=np.float64).reshape(-1)
+        return np.concatenate(([st], theta))
+
+    def reading(self, motor: str, now_s: float) -> MotorReading:
+        """Steps emitted by ``now_s`` and their rate over the last 20 ms."""
+        b = self._books[motor]
+        self._settle(b, now_s)
+        rate = float(sum(d for t, d in b.recent if t > now_s - _RATE_WINDOW_S)) / _RATE_WINDOW_S
+        return MotorReading(b.emitted_position, rate)
+
+    def _settle(self, b: _MotorBook, now_s: float) -> None:
+        while b.future and b.future[0][0] <= now_s:
+            t, d = b.future.popleft()
+            b.emitted_position += d
+            b.recent.append((t, d))
+        while b.recent and b.recent[0][0] <= now_s - _RATE_WINDOW_S:
+            b.recent.popleft()
+
+    # ---------------------------------------------------------------- trajectories
+    def _reject(self, message: str) -> SubmitResult:
+        self._rejected += 1
+        self._last_rejection = message
+        return SubmitResult(False, message, self._trajectory_id, self._time_scale)
+
+    def submit(self, traj: JointTrajectoryData, *, now_s: float, start_s: float | None = None) -> SubmitResult:
+        """Validate and plan a trajectory; on success it replaces the running one.
+
+        It starts from the commanded position (the end of everything already
+        sent), no earlier than ``now_s + lead_s``, nor than ``start_s`` if given.
+        """
+        if self._latched:
+            return self._reject("rejected: e-stop latched; call /needle/reset first")
+        if not self._streaming:
+            return self._reject("rejected: driver is not active (lifecycle state must be 'active')")
+        not_ready = self.backend.ready()
+        if not_ready:
+            return self._reject(f"rejected: {not_ready}")
+        current = self.commanded_q()
+        policy = self.config.limit_policy
+        try:
+            # plan_pulses runs validate_trajectory (shape, limits, mechanism, start) before and after scaling.
+            plan = plan_pulses(traj, profile=self.profile, mechanism=self.mechanism, policy=policy, current_q=current,
+                               start_tolerance=self.config.start_tolerance,
+                               pulse_width_s={m: self.config.pulse_width_s for m in MOTORS})
+        except NeedleError as exc:
+            return self._reject(f"rejected: {exc}")
+        schedules = {m: plan.schedules.get(m, self._hold(m)) for m in MOTORS}
+        for motor, sched in schedules.items():
+            b = self._books[motor]
+            if sched.start_position_steps != b.sent_position:
+                return self._reject(
+                    f"rejected: {motor}: the plan starts at {sched.start_position_steps} steps, the commanded "
+                    f"position is {b.sent_position} steps"
+                )
+            problem = self._check_motor(motor, sched.times_s, sched.directions, sched.start_position_steps)
+            if problem:
+                return self._reject(f"rejected: {problem}")
+        # Committed steps of the old trajectory still run; the new one begins after them.
+        guard = max(self.config.pulse_width_s + r.dir_hold_s + r.dir_setup_s + r.min_step_spacing_s
+                    for r in self._rules.values())
+        last_sent = max(b.last_sent_step_s for b in self._books.values())
+        t0 = max(now_s + self.config.lead_s, last_sent + guard, start_s if start_s is not None else -math.inf)
+        self._trajectory_id += 1
+        self._t0_s = t0
+        for motor, sched in schedules.items():
+            b = self._books[motor]
+            b.pending = deque(chunk_schedule(sched, max_steps_per_chunk=self.config.max_steps_per_chunk,
+                                             max_chunk_duration_s=self.config.chunk_duration_s))
+            b.sequence = 0
+        self._running = True
+        self._no_source_since = None
+        self._accepted += 1
+        self._time_scale = float(plan.time_scale)
+        msg = f"accepted trajectory {self._trajectory_id}: {len(schedules['stage'].times_s)} stage and " \
+              f"{len(schedules['swim'].times_s)} swim steps from t = {t0:.3f} s"
+        if self._time_scale != 1.0:
+            msg += f"; time-scaled by {self._time_scale:.3f} to respect the motor limits"
+        return SubmitResult(True, msg, self._trajectory_id, self._time_scale)
+
+    def _hold(self, motor: str) -> "StepSchedule":
+        """No steps: a motor the profile does not drive (the swim motor of an independent-joint rig)."""
+        p = self._books[motor].sent_position
+        return StepSchedule(np.zeros(0), np.zeros(0, dtype=np.int8), p, p)
+
+    def _check_motor(self, motor: str, times: NDArray[np.float64], dirs: NDArray[np.int8], start: int) -> str:
+        """Timing rules, soft limits and the backend's own bound over a whole schedule ('' if fine)."""
+        d = np.asarray(dirs, dtype=np.int64)
+        sched = StepSchedule(np.asarray(times, dtype=np.float64), np.asarray(dirs, dtype=np.int8), start,
+                             start + int(d.sum()))
+        found = check_schedule(sched, self._rules[motor], pulse_width_s=self.config.pulse_width_s)
+        if found:
+            return f"{motor}: {found[0].message()} ({len(found)} timing violation(s))"
+        lo, hi = self.limits_steps[motor]
+        if d.size:
+            path = start + np.cumsum(d)
+            if path.min() < lo or path.max() > hi:
+                k = int(np.argmax((path < lo) | (path > hi)))
+                return (f"{motor}: step {k} reaches {int(path[k])} steps, outside the soft travel limits "
+                        f"[{lo}, {hi}] steps")
+        bound = float(self.backend.min_step_spacing_s)
+        if bound > 0.0 and times.size > 1 and float(np.diff(times).min()) < bound:
+            k = int(np.argmin(np.diff(times))) + 1
+            return (f"{motor}: step {k} is {float(np.diff(times)[k - 1]) * 1e6:.1f} us after the previous one; "
+                    f"backend '{self.backend.name}' needs >= {bound * 1e6:.0f} us")
+        return ""
+
+    # ---------------------------------------------------------------- streaming
+    def tick(self, now_s: float) -> list[str]:
+        """Hand every chunk due within ``lead_s`` to the backend; returns event messages."""
+        events: list[str] = []
+        if not self._streaming:
+            return events
+        self.backend.service(now_s)
+        if self._latched or not self._running:
+            return events
+        horizon = now_s + self.config.lead_s
+        for motor in MOTORS:
+            b = self._books[motor]
+            while b.pending and self._t0_s + float(b.pending[0].start_time_s) <= horizon:
+                pc = b.pending.popleft()
+                chunk = self._outgoing(motor, pc, b)
+                try:
+                    if chunk.position_before != b.sent_position:
+                        raise NeedleError(f"{motor} chunk {chunk.sequence} starts at {chunk.position_before} steps, "
+                                          f"the commanded position is {b.sent_position}")
+                    self.backend.check(chunk)
+                except NeedleError as exc:
+                    events += self._abort(now_s, reason=f"chunk refused: {exc}")
+                    return events
+                self.backend.send(chunk)
+                self._chunks_sent += 1
+                b.sequence += 1
+                b.sent_position = chunk.position_after
+                times = chunk.step_times_s
+                b.future.extend(zip(times.tolist(), chunk.directions.astype(int).tolist()))
+                b.steps_commanded += int(times.size)
+                if times.size:
+                    b.last_sent_step_s = float(times[-1])
+                    if times[0] < now_s:
+                        # The node ran late by more than lead_s: the hardware sees a deadline miss.
+                        self._late_chunks += 1
+        if all(not b.pending for b in self._books.values()):
+            last = max(b.last_sent_step_s for b in self._books.values())
+            if now_s >= last:
+                self._running = False
+                events.append(f"trajectory {self._trajectory_id} complete; holding position")
+        return events
+
+    def _outgoing(self, motor: str, pc: PulseChunk, b: _MotorBook) -> OutgoingChunk:
+        return OutgoingChunk(
+            motor=motor,
+            trajectory_id=self._trajectory_id,
+            sequence=b.sequence,
+            last=bool(pc.last),
+            start_time_s=self._t0_s + float(pc.start_time_s),
+            step_offsets_s=np.asarray(pc.step_offsets_s, dtype=np.float64),
+            directions=np.asarray(pc.directions, dtype=np.int8),
+            position_before=int(pc.position_before),
+            position_after=int(pc.position_after),
+            pulse_width_s=self.config.pulse_width_s,
+            rules=self._rules[motor],
+        )
+
+    def _abort(self, now_s: float, *, reason: str) -> list[str]:
+        at = now_s + ABORT_MARGIN_S
+        self.backend.abort(at, self._trajectory_id)
+        dropped = 0
+        for b in self._books.values():
+            b.pending.clear()
+            keep = deque((t, d) for t, d in b.future if t < at)
+            for t, d in b.future:
+                if t >= at:
+                    b.sent_position -= d
+                    b.steps_commanded -= 1
+                    dropped += 1
+            b.future = keep
+            b.last_sent_step_s = keep[-1][0] if keep else min(b.last_sent_step_s, at)
+        self._running = False
+        return [f"{reason}: trajectory {self._trajectory_id} stopped at t = {at:.3f} s, {dropped} queued step(s) "
+                f"dropped; holding position"]
+
+    # ---------------------------------------------------------------- safety
+    def estop(self, now_s: float) -> list[str]:
+        """Stop all pulses (abort the queue) and latch."""
+        events = self._abort(now_s, reason="e-stop")
+        self._latched = True
+        return events
+
+    def reset(self) -> str:
+        """Clear the e-stop latch."""
+        was = self._latched
+        self._latched = False
+        return "e-stop latch cleared" if was else "e-stop was not latched"
+
+    def source_count(self, publishers: int, now_s: float) -> list[str]:
+        """Watchdog: the trajectory topic's publisher count, sampled at ``now_s``."""
+        if not self._running or publishers > 0:
+            self._no_source_since = None
+            return []
+        if self._no_source_since is None:
+            self._no_source_since = now_s
+        if now_s - self._no_source_since >= self.config.watchdog_timeout_s:
+            self._watchdog_trips += 1
+            self._no_source_since = None
+            return self._abort(now_s, reason="watchdog: the trajectory publisher disappeared")
+        return []
+
+    def source_lost(self, now_s: float, *, reason: str) -> list[str]:
+        """Watchdog, confirmed loss (a liveliness lease expired): trip at once if running."""
+        if not self._running:
+            return []
+        self._watchdog_trips += 1
+        self._no_source_since = None
+        return self._abort(now_s, reason=f"watchdog: {reason}")
+
+    # ---------------------------------------------------------------- status
+    @property
+    def estop_latched(self) -> bool:
+        return self._latched
+
+    @property
+    def phase(self) -> DriverPhase:
+        if not self._streaming:
+            return DriverPhase.STOPPED
+        return DriverPhase.RUNNING if self._running else DriverPhase.IDLE
+
+    def status(self) -> DriverStatus:
+        return DriverStatus(
+            phase=self.phase,
+            estop_latched=self._latched,
+            accepted=self._accepted,
+            rejected=self._rejected,
+            last_rejection=self._last_rejection,
+            time_scale=self._time_scale,
+            trajectory_id=self._trajectory_id,
+            steps_commanded={m: b.steps_commanded for m, b in self._books.items()},
+            chunks_sent=self._chunks_sent,
+            watchdog_trips=self._watchdog_trips,
+            late_chunks=self._late_chunks,
+        )
+
+    def note_rejection(self, message: str) -> None:
+        """Count a trajectory the node could not even convert (malformed message)."""
+        self._rejected += 1
+        self._last_rejection = message

@@ -1,0 +1,424 @@
+"""The ``driver`` lifecycle node: wires :class:`~needle_driver.core.DriverCore` to ROS."""
+
+from __future__ import annotations
+
+from dataclasses import fields
+from typing import Any
+
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, SetParametersResult
+from rclpy.executors import ExternalShutdownException
+from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
+from rclpy.duration import Duration
+from rclpy.event_handler import SubscriptionEventCallbacks
+from rclpy.qos import HistoryPolicy, LivelinessPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.subscription import Subscription
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Header, String
+from std_srvs.srv import Trigger
+from trajectory_msgs.msg import JointTrajectory
+
+from needle_core.errors import NeedleError
+from needle_core.profiles import load_profile
+from needle_interfaces.msg import StepPulseTrain
+
+from .backends import MOTORS, BACKENDS, BackendOptions, OutgoingChunk, make_backend
+from .conversions import (
+    abort_to_msg,
+    chunk_to_msg,
+    diagnostics_msg,
+    motor_states_msg,
+    start_from_msg,
+    trajectory_from_msg,
+)
+from .core import LIMIT_POLICIES, DriverConfig, DriverCore
+
+__all__ = ["DriverNode", "main", "PARAMETERS", "check_parameter", "TRAJECTORY_TOPIC"]
+
+TRAJECTORY_TOPIC = "/needle/joint_trajectory"
+STREAM_PERIOD_S = 0.01
+DIAGNOSTICS_PERIOD_S = 1.0
+
+# name: (default, description, range (lo, hi) or choices)
+PARAMETERS: dict[str, tuple[Any, str, Any]] = {
+    "profile": ("prototype", "rig profile name or .yaml path", None),
+    "backend": ("sim", "stepper backend", tuple(BACKENDS)),
+    "limit_policy": ("reject", "over a motor limit: reject, or slow down uniformly", LIMIT_POLICIES),
+    "lead_s": (0.1, "chunks are sent this long before they start (s)", (0.01, 2.0)),
+    "max_steps_per_chunk": (200, "steps per chunk at most", (1, 100_000)),
+    "chunk_duration_s": (0.05, "time span of a chunk at most (s)", (0.001, 1.0)),
+    "watchdog_timeout_s": (0.02, "no trajectory publisher this long stops a running trajectory (s)", (0.0, 5.0)),
+    "start_tolerance": (1e-3, "first point vs commanded position, per joint (m, rad)", (0.0, 0.1)),
+    "pulse_width_s": (2e-5, "width of every step pulse (s)", (1e-7, 1e-3)),
+    "motor_state_rate_hz": (50.0, "rate of /needle/motor_states (Hz)", (1.0, 1000.0)),
+    "device": ("", "backend device: daqmx device name, gpiod chip path; empty for the default", None),
+    "sample_rate_hz": (100_000.0, "sample clock of the daqmx/gpiod waveform (Hz)", (1_000.0, 10_000_000.0)),
+    "source_lease_s": (0.0, "0: watch the publisher count only; > 0: also DDS liveliness with this lease (s); "
+                            "the trajectory publisher must offer a lease <= this", (0.0, 5.0)),
+}
+
+
+def check_parameter(name: str, value: Any) -> str:
+    """'' if ``value`` is acceptable for parameter ``name``, else the reason (naming value and limit)."""
+    if name not in PARAMETERS:
+        return ""
+    default, _, spec = PARAMETERS[name]
+    if isinstance(default, bool) or type(value) is not type(default):
+        return f"{name}: got {value!r}, expected a {type(default).__name__}"
+    if isinstance(spec, tuple) and spec and isinstance(spec[0], str):
+        if value not in spec:
+            return f"{name}: got {value!r}, expected one of {', '.join(spec)}"
+    elif isinstance(spec, tuple):
+        lo, hi = spec
+        if not (lo <= value <= hi):
+            return f"{name}: got {value!r}, expected {lo:g} <= {name} <= {hi:g}"
+    elif name == "profile" and not value:
+        return "profile: got '', expected a profile name or .yaml path"
+    return ""
+
+
+def _descriptor(name: str) -> ParameterDescriptor:
+    default, text, spec = PARAMETERS[name]
+    d = ParameterDescriptor(description=text)
+    if isinstance(spec, tuple) and spec and isinstance(spec[0], str):
+        d.additional_constraints = f"one of: {', '.join(spec)}"
+    elif isinstance(spec, tuple) and isinstance(default, int):
+        d.integer_range = [IntegerRange(from_value=int(spec[0]), to_value=int(spec[1]), step=1)]
+    elif isinstance(spec, tuple):
+        d.floating_point_range = [FloatingPointRange(from_value=float(spec[0]), to_value=float(spec[1]), step=0.0)]
+    return d
+
+
+class DriverNode(LifecycleNode):
+    """Joint trajectories to exact, validated step/dir pulses for the stage and swim motors.
+
+    Lifecycle: ``configure`` loads the profile and opens the backend (a missing
+    library or device fails here, with the reason logged); ``activate`` starts
+    streaming; ``deactivate`` aborts the queue (motors at rest) and stops;
+    ``cleanup`` releases the backend. Parameters are frozen from ``configure``
+    to ``cleanup`` (changes are refused meanwhile).
+
+    Parameters
+    ----------
+    profile, backend, limit_policy, lead_s, max_steps_per_chunk, chunk_duration_s,
+    watchdog_timeout_s, start_tolerance, pulse_width_s, motor_state_rate_hz, device,
+    sample_rate_hz, source_lease_s
+        See :data:`PARAMETERS` and :class:`~needle_driver.core.DriverConfig`.
+
+    Subscribes
+    ----------
+    /needle/joint_trajectory : trajectory_msgs/JointTrajectory (reliable)
+        Replaces the running trajectory; starts from the commanded position, at
+        ``header.stamp`` if later than now + ``lead_s``. With ``source_lease_s`` > 0
+        the subscription requests AUTOMATIC liveliness with that lease: the
+        publisher must offer a lease no longer (else DDS never connects them).
+
+    Publishes
+    ---------
+    /needle/step_pulses : needle_interfaces/StepPulseTrain (reliable; backend ``sim``)
+    /needle/step_abort : std_msgs/Header (reliable; backend ``sim``)
+        Steps at or after ``stamp`` of trajectories <= ``int(frame_id)`` are dropped.
+    /needle/motor_states : sensor_msgs/JointState
+        ``stage``, ``swim``: steps commanded so far (position), steps/s (velocity).
+    /needle/driver_events : std_msgs/String
+        Every acceptance, rejection (with its reason), abort and completion.
+    /diagnostics : diagnostic_msgs/DiagnosticArray
+        Status ``driver``: lifecycle_state, phase, estop_latched, trajectories_accepted,
+        trajectories_rejected, last_rejection, time_scale, trajectory_id, chunks_sent,
+        watchdog_trips, late_chunks, steps_commanded.<motor>, step_pulse_subscribers.
+
+    Services
+    --------
+    /needle/estop : std_srvs/Trigger
+        Abort every queued step (within ``ABORT_MARGIN_S``) and latch.
+    /needle/reset : std_srvs/Trigger
+        Clear the latch.
+    /driver/change_state, /driver/get_state, ... : lifecycle_msgs
+    """
+
+    def __init__(self) -> None:
+        super().__init__("driver")
+        for name, (default, _, _) in PARAMETERS.items():
+            self.declare_parameter(name, default, _descriptor(name))
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+        self.core: DriverCore | None = None
+        # Open-loop motors keep their position across cleanup/configure of this node.
+        self._positions: dict[str, int] = {m: 0 for m in MOTORS}
+        self._last_trajectory_id = 0
+        self._config: DriverConfig | None = None
+        self._entities: list[Any] = []
+        self._alive_writers: int | None = None
+        self._pulses_pub: Any = None
+        self._stream_timers: list[Any] = []
+        self._events_pub = self.create_publisher(String, "/needle/driver_events", 50)
+        self._diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
+        self.create_service(Trigger, "/needle/estop", self._on_estop)
+        self.create_service(Trigger, "/needle/reset", self._on_reset)
+        self.create_timer(DIAGNOSTICS_PERIOD_S, self._publish_diagnostics)
+
+    # ------------------------------------------------------------- parameters
+    def _on_set_parameters(self, params: list[Any]) -> SetParametersResult:
+        for p in params:
+            if p.name in PARAMETERS and self.core is not None:
+                return SetParametersResult(successful=False, reason=(
+                    f"{p.name}: the driver is configured and its parameters are frozen; "
+                    f"cleanup, set, configure again"))
+            problem = check_parameter(p.name, p.value)
+            if problem:
+                return SetParametersResult(successful=False, reason=problem)
+        return SetParametersResult(successful=True)
+
+    def _read_config(self) -> DriverConfig:
+        values = {f.name: self.get_parameter(f.name).value for f in fields(DriverConfig)}
+        for name, value in values.items():
+            problem = check_parameter(name, value)
+            if problem:
+                raise NeedleError(problem)
+        return DriverConfig(**values)
+
+    # ------------------------------------------------------------- helpers
+    def _now_s(self) -> float:
+        return self.get_clock().now().nanoseconds * 1e-9
+
+    def _state_label(self) -> str:
+        return str(self._state_machine.current_state[1])
+
+    def _event(self, text: str, *, level: str = "info") -> None:
+        # rclpy ties a severity to each logging call site: one site per level.
+        log = self.get_logger()
+        if level == "error":
+            log.error(text)
+        elif level == "warning":
+            log.warning(text)
+        else:
+            log.info(text)
+        self._events_pub.publish(String(data=text))
+
+    # ------------------------------------------------------------- lifecycle
+    def on_configure(self, state: LifecycleState) -> TransitionCallbackReturn:
+        try:
+            config = self._read_config()
+            profile = load_profile(config.profile)
+        except NeedleError as exc:
+            self._event(f"configure failed: {exc}", level="error")
+            return TransitionCallbackReturn.FAILURE
+        reliable = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST)
+        pulses = self.create_publisher(StepPulseTrain, "/needle/step_pulses", reliable)
+        aborts = self.create_publisher(Header, "/needle/step_abort", reliable)
+        clock = self.get_clock()
+
+        def publish_chunk(chunk: OutgoingChunk) -> None:
+            pulses.publish(chunk_to_msg(chunk, stamp=clock.now().to_msg()))
+
+        def publish_abort(at_s: float, trajectory_id: int) -> None:
+            aborts.publish(abort_to_msg(at_s, trajectory_id))
+
+        options = BackendOptions(
+            rules={"stage": profile.stage.timing, "swim": profile.swim.timing},
+            pulse_width_s=config.pulse_width_s,
+            device=config.device,
+            sample_rate_hz=config.sample_rate_hz,
+            pad_ahead_s=0.5 * config.lead_s,
+            publish_chunk=publish_chunk,
+            publish_abort=publish_abort,
+            subscriber_count=pulses.get_subscription_count,
+        )
+        try:
+            core = DriverCore(config=config, backend=make_backend(config.backend, options), profile=profile,
+                              initial_steps=self._positions, last_trajectory_id=self._last_trajectory_id)
+            core.open()
+        except NeedleError as exc:
+            self.destroy_publisher(pulses)
+            self.destroy_publisher(aborts)
+            self._event(f"configure failed: {exc}", level="error")
+            return TransitionCallbackReturn.FAILURE
+        self.core, self._config = core, config
+        self._entities = [pulses, aborts]
+        self._pulses_pub = pulses
+        self._motor_pub = self.create_publisher(JointState, "/needle/motor_states", 10)
+        self._entities.append(self._motor_pub)
+        qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+        self._alive_writers = None
+        if config.source_lease_s > 0.0:
+            qos.liveliness = LivelinessPolicy.AUTOMATIC
+            qos.liveliness_lease_duration = Duration(seconds=config.source_lease_s)
+        self._entities.append(self.create_subscription(
+            JointTrajectory, TRAJECTORY_TOPIC, self._on_trajectory, qos,
+            event_callbacks=SubscriptionEventCallbacks(liveliness=self._on_liveliness)))
+        self._event(f"configured: profile {profile.name}, backend {config.backend}, policy {config.limit_policy}, "
+                    f"soft limits {core.limits_steps} steps")
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        assert self.core is not None and self._config is not None
+        try:
+            self.core.start(self._now_s())
+        except NeedleError as exc:
+            self._event(f"activate failed: {exc}", level="error")
+            return TransitionCallbackReturn.FAILURE
+        self._stream_timers = [
+            self.create_timer(STREAM_PERIOD_S, self._on_stream),
+            self.create_timer(1.0 / self._config.motor_state_rate_hz, self._publish_motor_states),
+        ]
+        self._event("activated: streaming")
+        return super().on_activate(state)
+
+    def on_deactivate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        assert self.core is not None
+        for e in self.core.stop(self._now_s()):
+            self._event(e)
+        self._destroy_timers()
+        self._publish_motor_states()
+        self._event("deactivated: motors at rest, streaming stopped")
+        return super().on_deactivate(state)
+
+    def on_cleanup(self, state: LifecycleState) -> TransitionCallbackReturn:
+        self._release()
+        self._event("cleaned up: backend released")
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_shutdown(self, state: LifecycleState) -> TransitionCallbackReturn:
+        if self.core is not None:
+            if self._stream_timers:
+                self.core.stop(self._now_s())
+            self._release()
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_error(self, state: LifecycleState) -> TransitionCallbackReturn:
+        if self.core is not None:
+            self._release()
+        return TransitionCallbackReturn.SUCCESS
+
+    def _destroy_timers(self) -> None:
+        for t in self._stream_timers:
+            self.destroy_timer(t)
+        self._stream_timers = []
+
+    def _release(self) -> None:
+        self._destroy_timers()
+        core, self.core = self.core, None
+        if core is not None:
+            self._positions = core.positions_steps()
+            self._last_trajectory_id = core.status().trajectory_id
+        for e in self._entities:
+            if isinstance(e, Subscription):
+                self.destroy_subscription(e)
+            else:
+                self.destroy_publisher(e)
+        self._entities = []
+        self._pulses_pub = None
+        if core is not None:
+            try:
+                core.close()
+            except NeedleError as exc:
+                self._event(f"releasing the backend: {exc}", level="error")
+
+    # ------------------------------------------------------------- callbacks
+    def _on_trajectory(self, msg: JointTrajectory) -> None:
+        core = self.core
+        if core is None:
+            return
+        now = self._now_s()
+        try:
+            traj = trajectory_from_msg(msg)
+        except (ValueError, TypeError) as exc:
+            text = f"rejected: malformed JointTrajectory ({exc})"
+            core.note_rejection(text)
+            self._event(text, level="warning")
+            return
+        try:
+            result = core.submit(traj, now_s=now, start_s=start_from_msg(msg))
+        except Exception as exc:  # noqa: BLE001 - bad input never kills the node; a bug here is reported, not hidden
+            text = f"rejected: internal error while validating ({type(exc).__name__}: {exc})"
+            core.note_rejection(text)
+            self._event(text, level="error")
+            return
+        self._event(result.message, level="info" if result.accepted else "warning")
+        self._publish_diagnostics()
+
+    def _on_liveliness(self, info: Any) -> None:
+        # Only reported with a finite lease (source_lease_s > 0). The lease is the timeout
+        # already: a lost publisher trips the watchdog now, not after watchdog_timeout_s more.
+        self._alive_writers = int(info.alive_count)
+        if self.core is not None and info.alive_count == 0 and info.alive_count_change < 0:
+            for e in self.core.source_lost(self._now_s(), reason="the trajectory publisher's liveliness lease expired"):
+                self._event(e, level="warning")
+
+    def _on_stream(self) -> None:
+        core = self.core
+        if core is None:
+            return
+        now = self._now_s()
+        sources = self.count_publishers(TRAJECTORY_TOPIC)
+        if self._alive_writers is not None:
+            sources = min(sources, self._alive_writers)
+        for e in core.source_count(sources, now):
+            self._event(e, level="warning")
+        for e in core.tick(now):
+            self._event(e)
+
+    def _publish_motor_states(self) -> None:
+        core = self.core
+        if core is None:
+            return
+        now = self.get_clock().now()
+        t = now.nanoseconds * 1e-9
+        self._motor_pub.publish(motor_states_msg({m: core.reading(m, t) for m in MOTORS}, stamp=now.to_msg()))
+
+    def _publish_diagnostics(self) -> None:
+        core, cfg = self.core, self._config
+        if core is None or cfg is None:
+            from .core import DriverPhase, DriverStatus
+
+            status = DriverStatus(DriverPhase.STOPPED, False, 0, 0, "", 1.0, 0, {m: 0 for m in MOTORS}, 0, 0)
+            backend = profile = policy = ""
+        else:
+            status = core.status()
+            backend, profile, policy = cfg.backend, cfg.profile, cfg.limit_policy
+        pulses = self._pulses_pub
+        extra = {"step_pulse_subscribers": str(pulses.get_subscription_count() if pulses is not None else 0)}
+        self._diag_pub.publish(diagnostics_msg(status, stamp=self.get_clock().now().to_msg(),
+                                               lifecycle_state=self._state_label(), backend=backend,
+                                               profile=profile, limit_policy=policy, extra=extra))
+
+    def _on_estop(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
+        core = self.core
+        if core is None:
+            response.success, response.message = False, "driver not configured: no motors to stop"
+            return response
+        events = core.estop(self._now_s())
+        for e in events:
+            self._event(e, level="warning")
+        response.success, response.message = True, "; ".join(events) + "; latched until /needle/reset"
+        self._publish_diagnostics()
+        return response
+
+    def _on_reset(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
+        core = self.core
+        if core is None:
+            response.success, response.message = False, "driver not configured"
+            return response
+        response.success, response.message = True, core.reset()
+        self._event(response.message)
+        self._publish_diagnostics()
+        return response
+
+
+def main(args: list[str] | None = None) -> None:
+    rclpy.init(args=args)
+    node = None
+    try:
+        node = DriverNode()
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            node.destroy_node()
+        if rclpy.ok():
+            rclpy.shutdown()
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,127 @@
+"""Message conversions of the hardware simulator (pure functions, at the edge)."""
+
+from __future__ import annotations
+
+from typing import Mapping
+
+import numpy as np
+from builtin_interfaces.msg import Time
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Header
+
+from needle_core.motor_sim import MOTORS, HardwareModel, JointSample, ReceivedChunk
+from needle_core.profiles import TimingRules
+from needle_interfaces.msg import StageLoad, StepPulseTrain
+
+__all__ = [
+    "time_to_s",
+    "chunk_from_msg",
+    "abort_from_msg",
+    "load_from_msg",
+    "joint_state_msg",
+    "executed_msg",
+    "diagnostics_msg",
+]
+
+
+def time_to_s(t: Time) -> float:
+    """builtin_interfaces/Time to seconds."""
+    return float(t.sec) + 1e-9 * float(t.nanosec)
+
+
+def chunk_from_msg(msg: StepPulseTrain) -> ReceivedChunk:
+    """A StepPulseTrain as the model's ReceivedChunk (times in s)."""
+    rules = TimingRules(
+        min_pulse_width_s=float(msg.min_pulse_width),
+        min_step_spacing_s=float(msg.min_step_spacing),
+        dir_setup_s=float(msg.dir_setup),
+        dir_hold_s=float(msg.dir_hold),
+        source="chunk",
+    )
+    return ReceivedChunk(
+        motor=str(msg.motor),
+        trajectory_id=int(msg.trajectory_id),
+        sequence=int(msg.sequence),
+        last=bool(msg.last),
+        start_time_s=time_to_s(msg.start_time),
+        step_offsets_s=np.asarray(msg.step_offsets, dtype=np.float64),
+        directions=np.asarray(msg.directions, dtype=np.int8),
+        position_before=int(msg.position_before),
+        position_after=int(msg.position_after),
+        pulse_width_s=float(msg.pulse_width),
+        rules=rules,
+    )
+
+
+def abort_from_msg(msg: Header) -> tuple[float, int]:
+    """``/needle/step_abort``: (time from which steps are dropped (s), last aborted trajectory id)."""
+    return time_to_s(msg.stamp), int(msg.frame_id)
+
+
+def load_from_msg(msg: StageLoad) -> float:
+    """Axial load (N, positive opposes forward motion)."""
+    return float(msg.force)
+
+
+def joint_state_msg(sample: JointSample, *, stamp: Time) -> JointState:
+    """Executed joint positions (m, rad) and velocities (m/s, rad/s)."""
+    js = JointState()
+    js.header.stamp = stamp
+    js.name = list(sample.names)
+    js.position = [float(x) for x in sample.position]
+    js.velocity = [float(x) for x in sample.velocity]
+    return js
+
+
+def executed_msg(model: HardwareModel, *, stamp: Time) -> JointState:
+    """``/needle/motor_states_executed``: steps executed (position), steps/s (velocity), steps lost (effort)."""
+    js = JointState()
+    js.header.stamp = stamp
+    js.name = list(MOTORS)
+    js.position = [float(model.counters(m).executed_position) for m in MOTORS]
+    js.velocity = [model.motor_rate_steps_per_s(m) for m in MOTORS]
+    js.effort = [float(model.counters(m).lost) for m in MOTORS]
+    return js
+
+
+def diagnostics_msg(model: HardwareModel, *, stamp: Time, thrust_model: str, last_violation: str,
+                    extra: Mapping[str, str] | None = None) -> DiagnosticArray:
+    """One DiagnosticStatus: every violation count, steps received/executed/lost/aborted, the stall."""
+    st = DiagnosticStatus()
+    st.name = "hardware_sim"
+    st.hardware_id = f"{model.profile.stage.driver} + {model.profile.swim.driver}"
+    total = model.total_violations
+    lost = model.counters("stage").lost
+    if total:
+        st.level, st.message = DiagnosticStatus.ERROR, f"{total} timing/sequence violation(s)"
+    elif lost:
+        st.level, st.message = DiagnosticStatus.WARN, f"stage stalled: {lost} step(s) lost"
+    else:
+        st.level, st.message = DiagnosticStatus.OK, "ok"
+    values = [(f"violations.{k}", str(v)) for k, v in model.violations.items()]
+    values.append(("violations.total", str(total)))
+    for m in MOTORS:
+        c = model.counters(m)
+        values += [
+            (f"{m}.received", str(c.received)),
+            (f"{m}.executed", str(c.executed)),
+            (f"{m}.position_steps", str(c.executed_position)),
+            (f"{m}.lost", str(c.lost)),
+            (f"{m}.aborted", str(c.aborted)),
+            (f"{m}.pending", str(c.pending)),
+            (f"{m}.after_cut", str(c.after_cut)),
+        ]
+    values += [
+        ("stage.load_force_n", f"{model.load_force_n:.6g}"),
+        ("stage.thrust_n", f"{model.thrust_n:.6g}"),
+        ("stage.thrust_model", thrust_model),
+        ("stage.stalled", str(model.stalled).lower()),
+        ("last_violation", last_violation),
+    ]
+    values += list((extra or {}).items())
+    st.values = [KeyValue(key=k, value=v) for k, v in values]
+    arr = DiagnosticArray()
+    arr.header.stamp = stamp
+    arr.status = [st]
+    return arr

@@ -1,0 +1,216 @@
+"""The ``hardware_sim`` node: the rig's two motors and their drivers, simulated.
+
+Wires :class:`needle_core.motor_sim.HardwareModel` to ROS; all the work is in the model.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import rclpy
+from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, SetParametersResult
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.qos import QoSProfile, ReliabilityPolicy, HistoryPolicy
+from diagnostic_msgs.msg import DiagnosticArray
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Header
+
+from needle_core.errors import NeedleError
+from needle_core.motor_sim import HardwareModel
+from needle_core.profiles import load_profile
+from needle_interfaces.msg import StageLoad, StepPulseTrain
+
+from .hardware_conversions import (
+    abort_from_msg,
+    chunk_from_msg,
+    diagnostics_msg,
+    executed_msg,
+    joint_state_msg,
+    load_from_msg,
+)
+
+__all__ = ["HardwareSimConfig", "HardwareSimNode", "main", "THRUST_MODELS"]
+
+THRUST_MODELS = ("profile", "torque", "thesis_literal")
+
+
+@dataclass(frozen=True)
+class HardwareSimConfig:
+    """Validated parameters of the node."""
+
+    profile: str = "prototype"
+    thrust_model: str = "profile"
+    joint_state_rate_hz: float = 500.0
+    diagnostics_rate_hz: float = 2.0
+
+
+def _check(name: str, value: object) -> str:
+    """'' if the parameter value is acceptable, else the reason."""
+    if name == "thrust_model" and value not in THRUST_MODELS:
+        return f"thrust_model: got {value!r}, expected one of {', '.join(THRUST_MODELS)}"
+    if name == "joint_state_rate_hz" and not (isinstance(value, float) and 1.0 <= value <= 2000.0):
+        return f"joint_state_rate_hz: got {value!r}, expected 1..2000 Hz"
+    if name == "diagnostics_rate_hz" and not (isinstance(value, float) and 0.1 <= value <= 50.0):
+        return f"diagnostics_rate_hz: got {value!r}, expected 0.1..50 Hz"
+    if name == "profile" and not (isinstance(value, str) and value):
+        return f"profile: got {value!r}, expected a profile name or .yaml path"
+    return ""
+
+
+class HardwareSimNode(Node):
+    """Simulated step/dir drivers, motors, mechanism and stage load.
+
+    Parameters
+    ----------
+    profile : str
+        Rig profile (``prototype``). Read once at start.
+    thrust_model : str
+        ``profile`` (the profile's own), ``torque`` or ``thesis_literal`` (Table 6.1's 0.53 N).
+    joint_state_rate_hz : float
+        Rate of ``/needle/joint_states`` and ``/needle/motor_states_executed`` (500 Hz).
+    diagnostics_rate_hz : float
+
+    Subscribes
+    ----------
+    /needle/step_pulses : needle_interfaces/StepPulseTrain (reliable)
+        Chunks of exact step times; every timing rule is checked on arrival.
+    /needle/step_abort : std_msgs/Header
+        Drop queued steps at or after ``stamp`` of trajectories up to ``int(frame_id)``.
+    /needle/stage_load : needle_interfaces/StageLoad
+        Axial load on the stage (N); above the thrust, forward steps are lost.
+
+    Publishes
+    ---------
+    /needle/joint_states : sensor_msgs/JointState
+        Executed joints (insertion, theta2, ...) through the mechanism with backlash.
+    /needle/motor_states_executed : sensor_msgs/JointState
+        ``stage``/``swim``: steps executed (position), steps/s (velocity), steps lost (effort).
+    /diagnostics : diagnostic_msgs/DiagnosticArray
+        Every violation count, stall, steps received/executed/lost.
+    """
+
+    def __init__(self) -> None:
+        super().__init__("hardware_sim")
+        self.declare_parameter("profile", "prototype", ParameterDescriptor(description="rig profile name or path", read_only=True))
+        self.declare_parameter("thrust_model", "profile", ParameterDescriptor(
+            description="profile | torque | thesis_literal", read_only=True))
+        self.declare_parameter("joint_state_rate_hz", 500.0, ParameterDescriptor(
+            description="joint state rate (Hz)", read_only=True,
+            floating_point_range=[FloatingPointRange(from_value=1.0, to_value=2000.0)]))
+        self.declare_parameter("diagnostics_rate_hz", 2.0, ParameterDescriptor(
+            description="diagnostics rate (Hz)", read_only=True,
+            floating_point_range=[FloatingPointRange(from_value=0.1, to_value=50.0)]))
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+        values = {n: self.get_parameter(n).value for n in ("profile", "thrust_model", "joint_state_rate_hz",
+                                                             "diagnostics_rate_hz")}
+        for n, v in values.items():
+            problem = _check(n, v)
+            if problem:
+                raise NeedleError(problem)
+        self.config = HardwareSimConfig(**values)
+        profile = load_profile(self.config.profile)
+        tm = None if self.config.thrust_model == "profile" else self.config.thrust_model
+        self.thrust_model = tm or profile.stage.thrust_model
+        self.model = HardwareModel(profile=profile, thrust_model=tm)
+        self._last_violation = ""
+        self._sim_time = bool(self.get_parameter("use_sim_time").value)
+        reliable = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST)
+        self.create_subscription(StepPulseTrain, "/needle/step_pulses", self._on_chunk, reliable)
+        self.create_subscription(Header, "/needle/step_abort", self._on_abort, reliable)
+        self.create_subscription(StageLoad, "/needle/stage_load", self._on_load, 10)
+        self._joints_pub = self.create_publisher(JointState, "/needle/joint_states", 10)
+        self._executed_pub = self.create_publisher(JointState, "/needle/motor_states_executed", 10)
+        self._diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
+        self.create_timer(1.0 / self.config.joint_state_rate_hz, self._on_tick)
+        self.create_timer(1.0 / self.config.diagnostics_rate_hz, self._publish_diagnostics)
+        self.get_logger().info(
+            f"hardware_sim: profile {profile.name}, stage thrust {self.model.thrust_n:.3g} N ({self.thrust_model})"
+        )
+
+    def _on_set_parameters(self, params: list) -> SetParametersResult:  # type: ignore[type-arg]
+        for p in params:
+            problem = _check(p.name, p.value)
+            if problem:
+                return SetParametersResult(successful=False, reason=problem)
+        return SetParametersResult(successful=True)
+
+    def _now_s(self) -> float:
+        return self.get_clock().now().nanoseconds * 1e-9
+
+    def _on_chunk(self, msg: StepPulseTrain, info: Any) -> None:
+        now = self._now_s()
+        # The arrival is when the middleware received the chunk (system clock), not when this
+        # callback runs: a busy executor must not be mistaken for a late driver. Under
+        # use_sim_time the middleware stamp is on another clock, so the node clock is used.
+        arrived = now if self._sim_time else min(now, info["received_timestamp"] * 1e-9)
+        # Steps due before this chunk's must execute first, so the load and order are right.
+        self.model.advance(now)
+        found = self.model.receive(chunk_from_msg(msg), now_s=arrived)
+        if found:
+            self._last_violation = f"{found[0].kind}: {found[0].motor} trajectory {found[0].trajectory_id} " \
+                                   f"chunk {found[0].sequence}: {found[0].message}"
+            self.get_logger().error(
+                f"{len(found)} violation(s) in {msg.motor} chunk {msg.sequence} of trajectory {msg.trajectory_id}: "
+                + "; ".join(f"{v.kind}: {v.message}" for v in found[:5]) + (" ..." if len(found) > 5 else "")
+            )
+            self._publish_diagnostics()
+
+    def _on_abort(self, msg: Header) -> None:
+        at_s, tid = abort_from_msg(msg)
+        self.model.advance(min(self._now_s(), at_s))
+        result = self.model.abort(at_s=at_s, trajectory_id=tid)
+        self.get_logger().info(
+            f"abort from t = {at_s:.6f} s (trajectories <= {tid}): {result.dropped} queued step(s) dropped")
+        if result.late_steps:
+            self._last_violation = f"abort_late: {result.message}"
+            self.get_logger().error(self._last_violation)
+            self._publish_diagnostics()
+
+    def _on_load(self, msg: StageLoad) -> None:
+        force = load_from_msg(msg)
+        if not math.isfinite(force):
+            self.get_logger().warning(f"stage_load.force: got {force!r}, ignored (must be finite)")
+            return
+        self.model.advance(self._now_s())
+        was = self.model.stalled
+        self.model.set_load(force)
+        stalled = self.model.load_force_n > self.model.thrust_n
+        if stalled != was:
+            self.get_logger().warning(
+                f"stage load {force:.3g} N {'exceeds' if stalled else 'is within'} the thrust "
+                f"{self.model.thrust_n:.3g} N ({self.thrust_model}): forward steps "
+                f"{'are lost' if stalled else 'execute again'}"
+            )
+
+    def _on_tick(self) -> None:
+        now = self.get_clock().now()
+        self.model.advance(now.nanoseconds * 1e-9)
+        stamp = now.to_msg()
+        self._joints_pub.publish(joint_state_msg(self.model.joint_sample(), stamp=stamp))
+        self._executed_pub.publish(executed_msg(self.model, stamp=stamp))
+
+    def _publish_diagnostics(self) -> None:
+        self._diag_pub.publish(diagnostics_msg(self.model, stamp=self.get_clock().now().to_msg(),
+                                               thrust_model=self.thrust_model, last_violation=self._last_violation))
+
+
+def main(args: list[str] | None = None) -> None:
+    rclpy.init(args=args)
+    node = None
+    try:
+        node = HardwareSimNode()
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            node.destroy_node()
+        if rclpy.ok():
+            rclpy.shutdown()
+
+
+if __name__ == "__main__":
+    main()

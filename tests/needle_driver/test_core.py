@@ -1,0 +1,284 @@
+"""DriverCore with the sim backend feeding plain lists: streaming, lead, e-stop, watchdog, limits.
+
+Step counts are closed forms: 5 mm of insertion at 10 um per step is 500 steps,
+the swim motor's 5 full steps are 5 steps; the lead is the configured 0.1 s.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from needle_core.actuation import JointTrajectoryData
+from needle_core.profiles import load_profile
+from needle_driver.backends import BackendOptions, make_backend
+from needle_driver.core import ABORT_MARGIN_S, DriverConfig, DriverCore, DriverPhase, soft_limits_steps
+
+from trajectories import insertion, swim_angle, theta2
+
+PROFILE = load_profile("prototype")
+TICK = 0.01
+
+
+class Sink:
+    """Where the sim backend's chunks and aborts land, with the time they were sent."""
+
+    def __init__(self) -> None:
+        self.chunks: list = []
+        self.aborts: list = []
+        self.now = 0.0
+
+    def chunk(self, c) -> None:
+        self.chunks.append((self.now, c))
+
+    def abort(self, at_s: float, tid: int) -> None:
+        self.aborts.append((self.now, at_s, tid))
+
+
+def make(**cfg):
+    sink = Sink()
+    config = DriverConfig(**cfg)
+    options = BackendOptions(rules={"stage": PROFILE.stage.timing, "swim": PROFILE.swim.timing},
+                             pulse_width_s=config.pulse_width_s, publish_chunk=sink.chunk, publish_abort=sink.abort)
+    core = DriverCore(config=config, backend=make_backend("sim", options), profile=PROFILE)
+    core.open()
+    core.start(0.0)
+    return core, sink
+
+
+def traj(**kw) -> JointTrajectoryData:
+    names, t, pos, vel = insertion(**kw)
+    return JointTrajectoryData(names, t, pos, vel)
+
+
+def run(core, sink, t_from, t_to):
+    events = []
+    t = t_from
+    while t <= t_to + 1e-12:
+        sink.now = t
+        events += core.source_count(1, t)
+        events += core.tick(t)
+        t = round(t + TICK, 9)
+    return events
+
+
+def steps_of(sink, motor):
+    return [c for _, c in sink.chunks if c.motor == motor]
+
+
+def test_valid_trajectory_streams_every_step_ahead_of_time():
+    core, sink = make()
+    r = core.submit(traj(dphi_rad=swim_angle(5)), now_s=0.0)
+    assert r.accepted, r.message
+    events = run(core, sink, 0.0, 2.5)
+    assert any("complete" in e for e in events)
+    for motor, total in (("stage", 500), ("swim", 5)):
+        chunks = steps_of(sink, motor)
+        assert sum(int(c.directions.sum()) for c in chunks) == total
+        assert [c.sequence for c in chunks] == list(range(len(chunks)))
+        assert chunks[-1].last and not any(c.last for c in chunks[:-1])
+        for a, b in zip(chunks, chunks[1:]):
+            assert b.position_before == a.position_after
+        assert core.reading(motor, 3.0).position_steps == total
+    # The lead: every chunk is in the backend between lead - one tick and lead before its start.
+    for sent, c in sink.chunks:
+        assert 0.1 - TICK - 1e-9 <= c.start_time_s - sent <= 0.1 + 1e-9
+    # The first chunk's offset 0 is the trajectory start, now + lead.
+    assert core.status().steps_commanded == {"stage": 500, "swim": 5}
+    np.testing.assert_allclose(core.commanded_q(), [0.005, theta2(swim_angle(5)), 2 * theta2(swim_angle(5))],
+                               atol=1e-12)
+
+
+def test_reading_counts_steps_whose_time_has_passed():
+    core, sink = make()
+    core.submit(traj(), now_s=0.0)
+    run(core, sink, 0.0, 1.1)
+    times = np.concatenate([c.step_times_s for c in steps_of(sink, "stage")])
+    assert core.reading("stage", 1.0).position_steps == int((times <= 1.0).sum())
+    # Min-jerk is symmetric: half the steps by mid-move (t0 = 0.1 s lead, 1 s into 2 s).
+    assert core.reading("stage", 1.1).position_steps == 250
+
+
+def test_estop_aborts_the_queue_latches_and_reset_clears():
+    core, sink = make()
+    core.submit(traj(), now_s=0.0)
+    run(core, sink, 0.0, 1.0)
+    sent_before = len(sink.chunks)
+    events = core.estop(1.0)
+    assert "e-stop" in events[0]
+    assert sink.aborts == [(1.0, 1.0 + ABORT_MARGIN_S, 1)]
+    run(core, sink, 1.01, 2.5)
+    assert len(sink.chunks) == sent_before  # nothing further sent
+    times = np.concatenate([c.step_times_s for c in steps_of(sink, "stage")])
+    kept = int((times < 1.0 + ABORT_MARGIN_S).sum())
+    assert core.reading("stage", 5.0).position_steps == kept < 500
+    r = core.submit(traj(x0_m=kept * 1e-5, depth_m=0.001), now_s=2.5)
+    assert not r.accepted and "e-stop latched" in r.message
+    assert core.reset() == "e-stop latch cleared"
+    r = core.submit(traj(x0_m=kept * 1e-5, depth_m=0.001), now_s=2.5)
+    assert r.accepted, r.message
+    run(core, sink, 2.5, 5.0)
+    assert core.reading("stage", 6.0).position_steps == kept + 100
+
+
+def test_watchdog_stops_when_the_source_disappears():
+    core, sink = make(watchdog_timeout_s=0.02)
+    core.submit(traj(), now_s=0.0)
+    run(core, sink, 0.0, 0.5)
+    assert core.source_count(0, 0.50) == []
+    assert core.source_count(0, 0.51) == []
+    ev = core.source_count(0, 0.52)
+    assert "watchdog" in ev[0] and core.phase is DriverPhase.IDLE
+    assert sink.aborts[-1][1] == pytest.approx(0.52 + ABORT_MARGIN_S)
+    n = len(sink.chunks)
+    core.tick(0.6)
+    assert len(sink.chunks) == n
+    assert core.status().watchdog_trips == 1
+    # A publisher count back above zero within the timeout resets the watchdog.
+    core2, sink2 = make(watchdog_timeout_s=0.02)
+    core2.submit(traj(), now_s=0.0)
+    core2.source_count(0, 0.10)
+    core2.source_count(1, 0.11)
+    assert core2.source_count(0, 0.125) == [] and core2.phase is DriverPhase.RUNNING
+
+
+def test_new_trajectory_replaces_the_running_one_after_the_committed_steps():
+    core, sink = make()
+    core.submit(traj(), now_s=0.0)
+    run(core, sink, 0.0, 0.8)
+    committed = core._books["stage"].sent_position  # noqa: SLF001 - the commanded end of what was sent
+    last_sent = max(float(c.step_times_s[-1]) for _, c in sink.chunks if c.motor == "stage" and c.step_offsets_s.size)
+    q = core.commanded_q()
+    r = core.submit(traj(x0_m=float(q[0]), depth_m=0.001), now_s=0.8)
+    assert r.accepted, r.message
+    assert r.trajectory_id == 2
+    run(core, sink, 0.8, 3.5)
+    new = [c for _, c in sink.chunks if c.trajectory_id == 2 and c.motor == "stage"]
+    assert new[0].sequence == 0 and new[0].position_before == committed
+    assert new[0].start_time_s > last_sent
+    assert core.reading("stage", 4.0).position_steps == committed + 100
+
+
+def test_over_speed_rejected_or_time_scaled_by_policy():
+    fast = traj(depth_m=0.02, duration_s=0.5)  # min-jerk peak 1.875 * 0.02 / 0.5 = 0.075 m/s > 0.02 m/s
+    core, _ = make(limit_policy="reject")
+    r = core.submit(fast, now_s=0.0)
+    assert not r.accepted and "exceeds" in r.message
+    assert core.status().rejected == 1 and core.status().last_rejection == r.message
+    core, sink = make(limit_policy="time_scale")
+    r = core.submit(fast, now_s=0.0)
+    assert r.accepted and "time-scaled" in r.message
+    # Speed needs 0.075 / 0.02 = 3.75; acceleration 5.7735 * 0.02 / 0.25 = 0.462 m/s^2 needs sqrt(9.24) = 3.04.
+    assert r.time_scale == pytest.approx(3.75, rel=1e-3)
+    run(core, sink, 0.0, 2.5)
+    assert core.reading("stage", 3.0).position_steps == 2000
+
+
+def test_swim_motor_rate_is_its_own_limit():
+    # A slow swim motor (50 steps/s): 5 steps in 0.1 s peak at 1.875 * 5 / 0.1 = 94 steps/s, while the
+    # joints (a few mrad) stay far inside their own limits.
+    slow = replace(PROFILE, swim=replace(PROFILE.swim, max_step_rate_hz=50.0))
+    sink = Sink()
+    options = BackendOptions(rules={"stage": slow.stage.timing, "swim": slow.swim.timing}, pulse_width_s=2e-5,
+                             publish_chunk=sink.chunk, publish_abort=sink.abort)
+    core = DriverCore(config=DriverConfig(), backend=make_backend("sim", options), profile=slow)
+    core.open()
+    core.start(0.0)
+    r = core.submit(traj(depth_m=0.0, duration_s=0.1, dphi_rad=swim_angle(5)), now_s=0.0)
+    assert not r.accepted and "swim motor: step rate" in r.message and "limit 50 steps/s" in r.message
+
+
+def test_not_active_rejects():
+    core, _ = make()
+    core.stop(0.0)
+    r = core.submit(traj(), now_s=0.0)
+    assert not r.accepted and "not active" in r.message
+
+
+def test_start_off_the_commanded_position_is_rejected():
+    core, _ = make()
+    r = core.submit(traj(x0_m=0.004), now_s=0.0)
+    assert not r.accepted and "start tolerance" in r.message
+    # Within the start tolerance but not on the commanded step: the motor would have to jump.
+    r = core.submit(traj(x0_m=0.0005), now_s=0.0)
+    assert not r.accepted and "commanded position is 0 steps" in r.message
+
+
+def test_soft_limits_from_the_joint_limits():
+    lim = soft_limits_steps(PROFILE, core_mech())
+    # Stage 0..0.05 m at 10 um. Swim: the calibrated joints reach only G atan(1) ~ 0.011 rad, inside the
+    # 0.3/0.6 rad limits, so the crank's dead centres at +-pi/2 bound it: 90 deg / 1.8 deg = 50 steps.
+    assert lim["stage"] == (0, 5000)
+    assert lim["swim"] == (-50, 50)
+    tight = replace(PROFILE, limits=replace(PROFILE.limits, position_max=(0.05, theta2(0.2), 0.6)))
+    k = math.floor(0.2 / math.radians(1.8) + 1e-9)  # theta2 is monotonic in phi below pi/2
+    assert soft_limits_steps(tight, core_mech())["swim"] == (-50, k)
+
+
+def core_mech():
+    from needle_core.mechanism import BarMechanism
+
+    return BarMechanism.from_profile(PROFILE)
+
+
+def test_deactivate_aborts_the_queue_and_stops():
+    core, sink = make()
+    core.submit(traj(), now_s=0.0)
+    run(core, sink, 0.0, 0.5)
+    events = core.stop(0.5)
+    assert "deactivate" in events[0] and core.phase is DriverPhase.STOPPED
+    assert sink.aborts[-1][1] == pytest.approx(0.5 + ABORT_MARGIN_S)
+
+
+def test_a_backend_bound_refuses_the_whole_trajectory_up_front():
+    class Slow:
+        """The sim backend with a 2 ms spacing bound (like gpiod's, but larger)."""
+
+        name = "slow"
+        min_step_spacing_s = 2e-3
+
+        def __init__(self, inner):
+            self._inner = inner
+
+        def __getattr__(self, k):
+            return getattr(self._inner, k)
+
+    sink = Sink()
+    options = BackendOptions(rules={"stage": PROFILE.stage.timing, "swim": PROFILE.swim.timing}, pulse_width_s=2e-5,
+                             publish_chunk=sink.chunk, publish_abort=sink.abort)
+    core = DriverCore(config=DriverConfig(), backend=Slow(make_backend("sim", options)), profile=PROFILE)
+    core.open()
+    core.start(0.0)
+    # Peak 1.875 * 0.005 / 2 = 0.0047 m/s = 469 steps/s: 2.1 ms apart at the peak, fine; 10 mm in 3 s
+    # peaks at 625 steps/s (1.6 ms apart), refused.
+    assert core.submit(traj(), now_s=0.0).accepted
+    core2 = DriverCore(config=DriverConfig(), backend=Slow(make_backend("sim", options)), profile=PROFILE)
+    core2.open()
+    core2.start(0.0)
+    r = core2.submit(traj(depth_m=0.01, duration_s=3.0), now_s=0.0)
+    assert not r.accepted and "backend 'slow' needs >= 2000 us" in r.message
+    assert sink.chunks == []
+
+
+def test_sim_backend_with_no_subscriber_refuses_to_stream():
+    options = BackendOptions(rules={"stage": PROFILE.stage.timing, "swim": PROFILE.swim.timing}, pulse_width_s=2e-5,
+                             publish_chunk=lambda c: None, publish_abort=lambda at, tid: None,
+                             subscriber_count=lambda: 0)
+    core = DriverCore(config=DriverConfig(), backend=make_backend("sim", options), profile=PROFILE)
+    core.open()
+    core.start(0.0)
+    r = core.submit(traj(), now_s=0.0)
+    assert not r.accepted and "nothing subscribes to /needle/step_pulses" in r.message
+
+
+def test_confirmed_source_loss_trips_at_once():
+    core, sink = make(watchdog_timeout_s=1.0)
+    core.submit(traj(), now_s=0.0)
+    run(core, sink, 0.0, 0.3)
+    ev = core.source_lost(0.3, reason="lease expired")
+    assert ev and "watchdog: lease expired" in ev[0] and core.phase is DriverPhase.IDLE
+    assert sink.aborts[-1][1] == pytest.approx(0.3 + ABORT_MARGIN_S)
+    assert core.source_lost(0.4, reason="again") == []  # nothing running any more

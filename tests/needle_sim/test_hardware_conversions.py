@@ -1,0 +1,52 @@
+"""Round trips across the wire: the driver's chunk -> StepPulseTrain -> the hardware model's chunk,
+abort headers, and the hardware's output messages."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from needle_core.motor_sim import HardwareModel
+from needle_core.profiles import load_profile
+from needle_driver.backends import OutgoingChunk
+from needle_driver.conversions import abort_to_msg, chunk_to_msg, s_to_time, time_to_s
+from needle_interfaces.msg import StageLoad
+from needle_sim.hardware_conversions import abort_from_msg, chunk_from_msg, diagnostics_msg, executed_msg, load_from_msg
+
+PROFILE = load_profile("prototype")
+
+
+def test_chunk_round_trip_keeps_times_to_the_nanosecond_and_every_field():
+    offsets = np.array([0.0, 1.25e-3, 2.5e-3, 1.0 / 3.0])
+    out = OutgoingChunk("swim", 7, 3, True, 1797125000.123456789, offsets, np.array([1, 1, -1, -1], dtype=np.int8),
+                        12, 12, 2e-5, PROFILE.swim.timing)
+    back = chunk_from_msg(chunk_to_msg(out, stamp=s_to_time(5.0)))
+    assert (back.motor, back.trajectory_id, back.sequence, back.last) == ("swim", 7, 3, True)
+    assert (back.position_before, back.position_after) == (12, 12)
+    # float64 seconds near 1.8e9 hold ~0.24 us; the Time message holds the ns the driver rounded to.
+    assert abs(back.start_time_s - out.start_time_s) < 1e-6
+    np.testing.assert_array_equal(back.step_offsets_s, offsets)
+    np.testing.assert_array_equal(back.directions, [1, 1, -1, -1])
+    assert back.pulse_width_s == 2e-5
+    r = back.rules
+    assert (r.min_pulse_width_s, r.min_step_spacing_s, r.dir_setup_s, r.dir_hold_s) == (5e-7, 5e-7, 1e-6, 4e-6)
+
+
+def test_time_conversion_exact_on_whole_nanoseconds():
+    t = s_to_time(12.000000001)
+    assert (t.sec, t.nanosec) == (12, 1)
+    assert time_to_s(s_to_time(0.5)) == 0.5
+
+
+def test_abort_header_round_trip():
+    at, tid = abort_from_msg(abort_to_msg(101.25, 9))
+    assert (at, tid) == (101.25, 9)
+
+
+def test_load_and_output_messages():
+    assert load_from_msg(StageLoad(force=0.94, velocity=0.01)) == 0.94
+    hw = HardwareModel(profile=PROFILE, thrust_model="thesis_literal")
+    js = executed_msg(hw, stamp=s_to_time(1.0))
+    assert list(js.name) == ["stage", "swim"] and list(js.position) == [0.0, 0.0] and list(js.effort) == [0.0, 0.0]
+    d = diagnostics_msg(hw, stamp=s_to_time(1.0), thrust_model="thesis_literal", last_violation="")
+    kv = {k.key: k.value for k in d.status[0].values}
+    assert kv["stage.thrust_n"] == "0.53" and kv["violations.total"] == "0"

@@ -1,0 +1,176 @@
+"""hardware_sim as its own process: stalls under load, every violation reported, /clock followed.
+
+The test plays the driver: it publishes StepPulseTrain chunks by hand. Numbers:
+Table 6.1's 0.53 N read as the thrust (thesis_literal) against Ch 5.3's 0.94 N
+post-puncture cutting force stalls the stage; the torque model's
+2 pi 0.3 0.53 / 0.002 = 499.5 N does not.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+
+import pytest
+
+from builtin_interfaces.msg import Time
+from diagnostic_msgs.msg import DiagnosticArray
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Header
+
+from needle_interfaces.msg import StageLoad, StepPulseTrain
+from rosutil import RosGraph, wait_for
+
+RELIABLE = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
+
+
+def stamp(t_s: float) -> Time:
+    ns = int(round(t_s * 1e9))
+    return Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
+
+
+def chunk(*, motor="stage", tid=1, seq=0, start_s, offsets, dirs=None, before=0, pw=2e-5) -> StepPulseTrain:
+    d = dirs if dirs is not None else [1] * len(offsets)
+    m = StepPulseTrain(motor=motor, trajectory_id=tid, sequence=seq, last=False, start_time=stamp(start_s),
+                       step_offsets=[float(x) for x in offsets], directions=d, position_before=before,
+                       position_after=before + sum(d), pulse_width=pw, min_pulse_width=2e-5,
+                       min_step_spacing=2e-5, dir_setup=2e-5, dir_hold=2e-5)
+    if motor == "swim":
+        m.min_pulse_width, m.min_step_spacing, m.dir_setup, m.dir_hold = 5e-7, 5e-7, 1e-6, 4e-6
+    return m
+
+
+class Hw:
+    def __init__(self, graph: RosGraph, params: dict) -> None:
+        self.graph = graph
+        self.proc = graph.spawn("needle_sim", "hardware_sim", params=params)
+        node = graph.node
+        self.diag: dict[str, str] = {}
+        self.executed: JointState | None = None
+        self.joints: JointState | None = None
+        node.create_subscription(DiagnosticArray, "/diagnostics", self._on_diag, 20)
+        node.create_subscription(JointState, "/needle/motor_states_executed", self._on_exec, 10)
+        node.create_subscription(JointState, "/needle/joint_states", self._on_joints, 10)
+        self.pulses = node.create_publisher(StepPulseTrain, "/needle/step_pulses", RELIABLE)
+        self.aborts = node.create_publisher(Header, "/needle/step_abort", RELIABLE)
+        self.load = node.create_publisher(StageLoad, "/needle/stage_load", 10)
+        wait_for(lambda: self.pulses.get_subscription_count() > 0 and self.load.get_subscription_count() > 0,
+                 timeout_s=30.0, what="hardware_sim subscribed")
+        if not params.get("use_sim_time"):  # under sim time nothing is published before /clock
+            wait_for(lambda: self.diag, timeout_s=30.0, what="hardware_sim diagnostics")
+
+    def _on_diag(self, msg: DiagnosticArray) -> None:
+        for st in msg.status:
+            if st.name == "hardware_sim":
+                self.diag = {kv.key: kv.value for kv in st.values}
+
+    def _on_exec(self, msg: JointState) -> None:
+        self.executed = msg
+
+    def _on_joints(self, msg: JointState) -> None:
+        self.joints = msg
+
+    def exec_steps(self) -> tuple[int, int, int]:
+        e = self.executed
+        return (-1, -1, -1) if e is None else (int(e.position[0]), int(e.position[1]), int(e.effort[0]))
+
+
+def now_s() -> float:
+    return time.time()
+
+
+def test_thesis_literal_thrust_stalls_under_the_cutting_force(ros_graph: RosGraph) -> None:
+    hw = Hw(ros_graph, {"thrust_model": "thesis_literal"})
+    assert hw.diag["stage.thrust_n"] == "0.53"
+    # 100 forward steps at 1 kHz, free; then 0.94 N and 100 more: all lost, while received keeps growing.
+    t = now_s() + 0.2
+    hw.pulses.publish(chunk(start_s=t, offsets=[k * 1e-3 for k in range(100)]))
+    wait_for(lambda: hw.exec_steps()[0] == 100, timeout_s=10.0, what="100 free steps executed")
+    hw.load.publish(StageLoad(force=0.94, velocity=0.001))
+    wait_for(lambda: hw.diag.get("stage.load_force_n") == "0.94", timeout_s=10.0, what="the load applied")
+    t = now_s() + 0.2
+    hw.pulses.publish(chunk(seq=1, start_s=t, offsets=[k * 1e-3 for k in range(100)], before=100))
+    wait_for(lambda: hw.exec_steps()[2] == 100, timeout_s=10.0, what="100 steps lost")
+    assert hw.exec_steps()[0] == 100  # the stage did not advance
+    wait_for(lambda: hw.diag.get("stage.lost") == "100" and hw.diag.get("stage.received") == "200",
+             timeout_s=10.0, what="the stall in the diagnostics")
+    assert hw.diag["stage.stalled"] == "true" and hw.diag["violations.total"] == "0"
+    # Backward steps are not opposed by the load.
+    t = now_s() + 0.2
+    hw.pulses.publish(chunk(seq=2, start_s=t, offsets=[k * 1e-3 for k in range(10)], dirs=[-1] * 10, before=200))
+    wait_for(lambda: hw.exec_steps()[0] == 90, timeout_s=10.0, what="backward steps executed")
+
+
+def test_torque_thrust_does_not_stall_at_the_cutting_force(ros_graph: RosGraph) -> None:
+    hw = Hw(ros_graph, {"thrust_model": "torque"})
+    assert float(hw.diag["stage.thrust_n"]) == pytest.approx(2 * math.pi * 0.3 * 0.53 / 0.002, rel=1e-5)
+    hw.load.publish(StageLoad(force=0.94, velocity=0.001))
+    wait_for(lambda: hw.diag.get("stage.load_force_n") == "0.94", timeout_s=10.0, what="the load applied")
+    hw.pulses.publish(chunk(start_s=now_s() + 0.2, offsets=[k * 1e-3 for k in range(50)]))
+    wait_for(lambda: hw.exec_steps() == (50, 0, 0), timeout_s=10.0, what="50 steps executed, none lost")
+
+
+def test_every_violation_is_counted(ros_graph: RosGraph) -> None:
+    hw = Hw(ros_graph, {})
+    t = now_s() + 0.3
+    # 4 pairs 30 us apart (need 20 + 20 us), then a chunk that skips sequence 1, then a reversal
+    # 50 us after the previous step (15 us < 20 us each side of the DIR midpoint: hold and setup),
+    # and on the swim motor a chunk whose first step is already 0.2 s overdue.
+    hw.pulses.publish(chunk(seq=0, start_s=t, offsets=[k * 30e-6 for k in range(5)]))
+    hw.pulses.publish(chunk(seq=2, start_s=t + 0.01, offsets=[0.0], before=5))
+    hw.pulses.publish(chunk(seq=3, start_s=t + 0.01 + 50e-6, offsets=[0.0], dirs=[-1], before=6))
+    hw.pulses.publish(chunk(motor="swim", seq=0, start_s=now_s() - 0.2, offsets=[0.0]))
+    want = {"violations.steps_too_close": "4", "violations.sequence_gap": "1", "violations.deadline_miss": "1",
+            "violations.dir_hold": "1", "violations.dir_setup": "1", "violations.total": "8"}
+    wait_for(lambda: all(hw.diag.get(k) == v for k, v in want.items()), timeout_s=10.0,
+             what=f"the violation counts {want}")
+    assert "deadline_miss: swim" in hw.diag["last_violation"]
+    assert hw.diag["violations.position_mismatch"] == "0"
+    log = hw.proc.output()
+    assert "steps_too_close" in log and "sequence_gap" in log and "deadline_miss" in log
+
+
+def test_abort_drops_queued_steps(ros_graph: RosGraph) -> None:
+    hw = Hw(ros_graph, {})
+    t = now_s() + 0.3
+    hw.pulses.publish(chunk(start_s=t, offsets=[k * 1e-3 for k in range(400)]))
+    hw.aborts.publish(Header(stamp=stamp(t + 0.1), frame_id="1"))  # keep steps before t + 0.1 s: 100
+    wait_for(lambda: hw.diag.get("stage.aborted") == "300", timeout_s=10.0, what="300 steps aborted")
+    wait_for(lambda: hw.exec_steps()[0] == 100, timeout_s=10.0, what="100 steps executed")
+
+
+def test_with_sim_time_steps_follow_the_clock(ros_graph: RosGraph) -> None:
+    hw = Hw(ros_graph, {"use_sim_time": True})
+    clock = ros_graph.node.create_publisher(Clock, "/clock", 10)
+    wait_for(lambda: clock.get_subscription_count() > 0, timeout_s=10.0, what="hardware_sim on /clock")
+    sim = {"t": 100.0}
+
+    def stamp_s() -> float:
+        e = hw.executed
+        return -1.0 if e is None else e.header.stamp.sec + 1e-9 * e.header.stamp.nanosec
+
+    def advance_to(t_s: float) -> None:
+        # 10 ms of simulated time per /clock message, as a simulator would publish it; the last
+        # value is repeated until the node's output carries it (/clock is best effort).
+        while sim["t"] < t_s - 1e-9:
+            sim["t"] = min(t_s, sim["t"] + 0.01)
+            clock.publish(Clock(clock=stamp(sim["t"])))
+
+        def arrived() -> bool:
+            clock.publish(Clock(clock=stamp(t_s)))
+            return stamp_s() >= t_s - 1e-6
+
+        wait_for(arrived, timeout_s=10.0, what=f"hardware_sim at /clock {t_s} s", interval_s=0.02)
+
+    advance_to(100.0)
+    hw.pulses.publish(chunk(start_s=101.0, offsets=[k * 0.1 for k in range(10)]))  # steps at 101.0 .. 101.9 s
+    advance_to(100.95)
+    assert hw.exec_steps()[0] == 0
+    advance_to(101.45)
+    assert hw.exec_steps()[0] == 5
+    advance_to(102.6)
+    wait_for(lambda: hw.exec_steps()[0] == 10 and hw.diag.get("stage.executed") == "10", timeout_s=10.0,
+             what="all 10 steps by /clock 102.6 s")
+    assert hw.diag["violations.total"] == "0"
