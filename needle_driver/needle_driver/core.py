@@ -34,7 +34,7 @@ from typing import Mapping
 import numpy as np
 from numpy.typing import NDArray
 
-from needle_core.actuation import JointTrajectoryData, PulseChunk, chunk_schedule, plan_pulses
+from needle_core.actuation import JointTrajectoryData, PulseChunk, TrajectoryBounds, chunk_schedule, plan_pulses
 from needle_core.errors import NeedleError
 from needle_core.mechanism import BarMechanism
 from needle_core.profiles import RigProfile, load_profile
@@ -199,6 +199,8 @@ class DriverCore:
         not_ready = self.backend.ready()
         if not_ready:
             return self._reject(f"rejected: {not_ready}")
+        if self._running and traj.velocities is not None and np.any(np.asarray(traj.velocities)[0] != 0.0):
+            return self._splice(traj, now_s=now_s, start_s=start_s)
         current = self.commanded_q()
         policy = self.config.limit_policy
         try:
@@ -240,6 +242,102 @@ class DriverCore:
         if self._time_scale != 1.0:
             msg += f"; time-scaled by {self._time_scale:.3f} to respect the motor limits"
         return SubmitResult(True, msg, self._trajectory_id, self._time_scale)
+
+    def _q_of_steps(self, steps: Mapping[str, int]) -> NDArray[np.float64]:
+        st = steps["stage"] * self.profile.stage.units_per_step
+        if self.mechanism is None:
+            return np.concatenate(([st], np.zeros(self.profile.n_revolute)))
+        phi = steps["swim"] * self.profile.swim.units_per_step
+        theta = np.asarray(self.mechanism.joint_angles(phi), dtype=np.float64).reshape(-1)
+        return np.concatenate(([st], theta))
+
+    def _splice(self, traj: JointTrajectoryData, *, now_s: float, start_s: float | None) -> SubmitResult:
+        """Replace the running trajectory from ``start_s`` with one that continues it.
+
+        The rule (the README's splice rule): the replacement's first point is the
+        running trajectory's state at its ``header.stamp`` (the splice time), which
+        must be at least ``ABORT_MARGIN_S`` ahead. Steps of the running trajectory
+        before the splice time still run (sent or not yet sent); those at or after
+        it are dropped (the backend is told to cut them); the replacement's steps
+        follow, and the whole joined schedule is checked against the timing rules
+        and soft limits before anything is committed.
+        """
+        if start_s is None:
+            return self._reject("rejected: a trajectory that starts moving replaces the running one and needs "
+                                "header.stamp (the splice time); got none")
+        if start_s < now_s + ABORT_MARGIN_S:
+            return self._reject(f"rejected: splice time {start_s:.3f} s is {1e3 * (start_s - now_s):.1f} ms from now, "
+                                f"less than the {1e3 * ABORT_MARGIN_S:.0f} ms the cut needs")
+        at = float(start_s)
+        prefix: dict[str, tuple[list[float], list[int]]] = {}
+        at_steps: dict[str, int] = {}
+        kept_sent: dict[str, int] = {}
+        for motor, b in self._books.items():
+            dropped = sum(d for t, d in b.future if t >= at)
+            times: list[float] = []
+            dirs: list[int] = []
+            for pc in b.pending:
+                base = self._t0_s + float(pc.start_time_s)
+                for off, d in zip(np.asarray(pc.step_offsets_s).tolist(), np.asarray(pc.directions).tolist()):
+                    if base + off < at:
+                        times.append(base + off)
+                        dirs.append(int(d))
+            kept_sent[motor] = b.sent_position - dropped
+            prefix[motor] = (times, dirs)
+            at_steps[motor] = kept_sent[motor] + sum(dirs)
+        bounds = TrajectoryBounds(moving_start=True)
+        try:
+            plan = plan_pulses(traj, profile=self.profile, mechanism=self.mechanism, policy="reject",
+                               current_q=self._q_of_steps(at_steps), start_tolerance=self.config.start_tolerance,
+                               bounds=bounds, start_positions_steps=at_steps,
+                               pulse_width_s={m: self.config.pulse_width_s for m in MOTORS})
+        except NeedleError as exc:
+            return self._reject(f"rejected (splice at t = {at:.3f} s): {exc}")
+        joined: dict[str, StepSchedule] = {}
+        for motor in MOTORS:
+            times, dirs = prefix[motor]
+            new = plan.schedules.get(motor)
+            new_t = np.zeros(0) if new is None else np.asarray(new.times_s, dtype=np.float64)
+            new_d = np.zeros(0, dtype=np.int8) if new is None else np.asarray(new.directions, dtype=np.int8)
+            # the joined schedule's time zero is the splice time
+            all_t = np.concatenate((np.asarray(times, dtype=np.float64) - at, new_t))
+            all_d = np.concatenate((np.asarray(dirs, dtype=np.int8), new_d)).astype(np.int8)
+            start = kept_sent[motor]
+            joined[motor] = StepSchedule(all_t, all_d, start, start + int(all_d.astype(np.int64).sum()))
+            # Check the junction too: include the last sent step that is kept.
+            kept = [(t, d) for t, d in self._books[motor].future if t < at]
+            if kept and all_t.size:
+                t_k, d_k = kept[-1]
+                check_t = np.concatenate(([t_k - at], all_t))
+                check_d = np.concatenate(([d_k], all_d)).astype(np.int8)
+                problem = self._check_motor(motor, check_t, check_d, start - d_k)
+            else:
+                problem = self._check_motor(motor, all_t, all_d, start)
+            if problem:
+                return self._reject(f"rejected (splice at t = {at:.3f} s): {problem}")
+        # Commit: cut the running trajectory's sent steps at the splice time.
+        self.backend.abort(at, self._trajectory_id)
+        for motor, b in self._books.items():
+            for t, d in b.future:
+                if t >= at:
+                    b.sent_position -= d
+                    b.steps_commanded -= 1
+            b.future = deque((t, d) for t, d in b.future if t < at)
+            b.last_sent_step_s = b.future[-1][0] if b.future else min(b.last_sent_step_s, at)
+        self._trajectory_id += 1
+        self._t0_s = at
+        for motor, sched in joined.items():
+            b = self._books[motor]
+            b.pending = deque(chunk_schedule(sched, max_steps_per_chunk=self.config.max_steps_per_chunk,
+                                             max_chunk_duration_s=self.config.chunk_duration_s))
+            b.sequence = 0
+        self._running = True
+        self._no_source_since = None
+        self._accepted += 1
+        self._time_scale = 1.0
+        return SubmitResult(True, f"accepted trajectory {self._trajectory_id}: spliced at t = {at:.3f} s "
+                                  f"({len(joined['stage'].times_s)} stage and {len(joined['swim'].times_s)} swim steps)",
+                            self._trajectory_id, 1.0)
 
     def _hold(self, motor: str) -> "StepSchedule":
         """No steps: a motor the profile does not drive (the swim motor of an independent-joint rig)."""

@@ -66,6 +66,8 @@ class TrajectoryBounds:
     min_interval_s: float = 1e-3
     start_tolerance: float = 1e-3
     rest_fraction: float = 1e-6
+    moving_start: bool = False
+    """A splice: the trajectory continues a running one, so it may start moving."""
 
 
 def _matrix(field: str, rows: Any, k: int, names: tuple[str, ...], *, optional: bool) -> NDArray[np.float64] | None:
@@ -105,7 +107,7 @@ def _finite(field: str, a: NDArray[np.float64], names: tuple[str, ...] | None) -
 
 def as_arrays(
     traj: JointTrajectoryData, *, profile: RigProfile
-) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64] | None, NDArray[np.float64] | None]:
+) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64], NDArray[np.float64] | None]:
     """Structural checks, then ``(t_s, positions, velocities, accelerations)`` in profile order.
 
     Raises
@@ -201,7 +203,8 @@ def segment_extremes(t: NDArray[np.float64], p: NDArray[np.float64], v: NDArray[
     t0 = t[:-1][:, None]
 
     def pick(arr: NDArray[np.float64], idx: NDArray[np.intp]) -> NDArray[np.float64]:
-        return np.take_along_axis(arr, idx[None], axis=0)[0]
+        picked: NDArray[np.float64] = np.take_along_axis(arr, idx[None], axis=0)[0]
+        return picked
 
     return {
         "pos_min": pick(vals, i_min),
@@ -268,9 +271,9 @@ def _coupling(t: NDArray[np.float64], pos: NDArray[np.float64], vel: NDArray[np.
         k, j = np.unravel_index(int(np.argmax(over)), over.shape)
         raise MechanismError(f"{names[j]}: {th[k, j]:.6g} rad at point {k} is beyond the mechanism's reach {reach[j]:.6g} rad (crank dead centre) by {over[k, j]:.3g} rad")
     _, res = mechanism.motor_angle_array(th)
-    k = int(np.argmax(res))
-    if res[k] > tol:
-        raise MechanismError(f"{', '.join(names)}: {np.array2string(th[k], precision=6)} rad at point {k} cannot be produced by the single swim-wave motor: residual {res[k]:.3g} rad exceeds tolerance {tol:.3g} rad (joint ratios {list(mechanism.joint_ratios)})")
+    worst = int(np.argmax(res))
+    if res[worst] > tol:
+        raise MechanismError(f"{', '.join(names)}: {np.array2string(th[worst], precision=6)} rad at point {worst} cannot be produced by the single swim-wave motor: residual {res[worst]:.3g} rad exceeds tolerance {tol:.3g} rad (joint ratios {list(mechanism.joint_ratios)})")
     a, b, c, d = segment_coefficients(t, th, vel[:, 1:])
     hm = 0.5 * np.diff(t)[:, None]
     mid = a + hm * (b + hm * (c + hm * d))
@@ -328,7 +331,8 @@ def validate_trajectory(
     if dt[i] < bounds.min_interval_s:
         raise TrajectoryError(f"t_s[{i + 1}]: {dt[i]:.3g} s after point {i}, shorter than the minimum interval {bounds.min_interval_s:.3g} s")
     vmax = profile.limits.as_arrays()[2]
-    for end, row in (("first", 0), ("final", k - 1)):
+    ends = (("final", k - 1),) if bounds.moving_start else (("first", 0), ("final", k - 1))
+    for end, row in ends:
         j = int(np.argmax(np.abs(vel[row]) / vmax))
         if abs(vel[row, j]) > bounds.rest_fraction * vmax[j]:
             raise TrajectoryError(f"velocities[{row}][{names[j]}]: {vel[row, j]:.6g} {_unit(j)}/s at the {end} point; the trajectory must {'start' if row == 0 else 'end'} at rest (|v| <= {bounds.rest_fraction * vmax[j]:.3g})")

@@ -282,3 +282,47 @@ def test_confirmed_source_loss_trips_at_once():
     assert ev and "watchdog: lease expired" in ev[0] and core.phase is DriverPhase.IDLE
     assert sink.aborts[-1][1] == pytest.approx(0.3 + ABORT_MARGIN_S)
     assert core.source_lost(0.4, reason="again") == []  # nothing running any more
+
+
+def _old_state(names, t, pos, vel, tau):
+    """Hermite state of the knots at local time tau (the driver's own convention)."""
+    from needle_core.trajectory import HermiteTrajectory
+
+    s = HermiteTrajectory(t, pos, vel).sample(np.array([tau]))
+    return s.q[0], s.qd[0]
+
+
+def test_splice_replaces_the_running_trajectory_at_its_stamp():
+    # The rule: a replacement's first point is the running trajectory's state at
+    # its header.stamp; steps before the stamp run, those after it are replaced.
+    core, sink = make()
+    names, t, pos, vel = insertion(depth_m=0.005, duration_s=2.0)
+    assert core.submit(JointTrajectoryData(names, t, pos, vel), now_s=0.0).accepted
+    t0 = 0.1  # lead_s after the submit
+    run(core, sink, 0.0, 0.5)
+    splice_at = 1.0
+    q0, qd0 = _old_state(names, t, pos, vel, splice_at - t0)
+    assert qd0[0] > 0.0  # moving at the splice
+    new = JointTrajectoryData(names, np.array([0.0, 1.5]), np.vstack((q0, [0.006, 0.0, 0.0])),
+                              np.vstack((qd0, [0.0, 0.0, 0.0])))
+    r = core.submit(new, now_s=0.5, start_s=splice_at)
+    assert r.accepted, r.message
+    assert sink.aborts and sink.aborts[-1][1] == splice_at
+    run(core, sink, 0.5, 3.0)
+    assert core.positions_steps()["stage"] == 600  # 6 mm at 10 um per step
+    # no step of the first trajectory at or after the splice survives in the books
+    assert core.reading("stage", 3.0).position_steps == 600
+
+
+def test_splice_is_refused_too_close_to_now_or_without_a_stamp():
+    core, sink = make()
+    names, t, pos, vel = insertion(depth_m=0.005, duration_s=2.0)
+    assert core.submit(JointTrajectoryData(names, t, pos, vel), now_s=0.0).accepted
+    run(core, sink, 0.0, 0.5)
+    q0, qd0 = _old_state(names, t, pos, vel, 0.4)
+    new = JointTrajectoryData(names, np.array([0.0, 1.5]), np.vstack((q0, [0.006, 0.0, 0.0])),
+                              np.vstack((qd0, [0.0, 0.0, 0.0])))
+    r = core.submit(new, now_s=0.5)
+    assert not r.accepted and "header.stamp" in r.message
+    r = core.submit(new, now_s=0.5, start_s=0.505)
+    assert not r.accepted and "ms from now" in r.message
