@@ -13,6 +13,9 @@ Figures (milliseconds), each with a baseline measured in the same run:
   (tests/integration/peers/echo_peer.py), and ``service.rejected_*``, the
   planner's own service answering a request it rejects at validation.
 
+Each entry also gives ``cpu_p50_ms`` (process CPU time per call; for the service
+the client's share only), which a loaded machine distorts less than wall time.
+
 Run: ``.venv/bin/python bench/run_all.py planner`` or
 ``.venv/bin/python bench/bench_planner.py``.
 """
@@ -41,20 +44,23 @@ TARGET = (0.21, 0.0015)
 COUNTS = {"cubic": 400, "spline": 60, "wave": 60, "min_energy": 20}
 
 
-def _percentiles(samples_s: list[float]) -> dict[str, float]:
-    a = np.asarray(samples_s) * 1e3
-    return {"p50_ms": float(np.percentile(a, 50)), "p99_ms": float(np.percentile(a, 99)), "n": int(a.size)}
+def _percentiles(samples: tuple[list[float], list[float]]) -> dict[str, float]:
+    wall, cpu = (np.asarray(x) * 1e3 for x in samples)
+    return {"p50_ms": float(np.percentile(wall, 50)), "p99_ms": float(np.percentile(wall, 99)),
+            "cpu_p50_ms": float(np.percentile(cpu, 50)), "n": int(wall.size)}
 
 
-def _time(fn: Callable[[], Any], n: int, warm: int = 3) -> list[float]:
+def _time(fn: Callable[[], Any], n: int, warm: int = 3) -> tuple[list[float], list[float]]:
+    """Wall and process-CPU time of each call (CPU time is less sensitive to a loaded machine)."""
     for _ in range(warm):
         fn()
-    out = []
+    wall, cpu = [], []
     for _ in range(n):
-        t0 = time.perf_counter()
+        c0, t0 = time.process_time(), time.perf_counter()
         fn()
-        out.append(time.perf_counter() - t0)
-    return out
+        wall.append(time.perf_counter() - t0)
+        cpu.append(time.process_time() - c0)
+    return wall, cpu
 
 
 def _inproc() -> dict[str, Any]:
@@ -70,6 +76,7 @@ def _inproc() -> dict[str, Any]:
     res["full_ik"] = _percentiles(_time(
         lambda: solve_ik_coupled(profile=planner.profile, target_xy_m=TARGET, mechanism=mech), 40))
     res["cubic_under_1ms"] = res["cubic"]["p50_ms"] < 1.0
+    res["cubic_cpu_under_1ms"] = res["cubic"]["cpu_p50_ms"] < 1.0
     res["cubic_over_floor"] = res["cubic"]["p50_ms"] / res["floor"]["p50_ms"]
     res["cubic_speedup_vs_full_ik"] = res["full_ik"]["p50_ms"] / res["cubic"]["p50_ms"]
     return res

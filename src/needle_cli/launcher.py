@@ -72,6 +72,7 @@ def graph_spec(
     thrust_model: str | None = None,
     noise_sigma_m: float | None = None,
     seed: int | None = None,
+    source_lease_s: float = 0.03,
 ) -> list[NodeSpec]:
     """The rig's nodes in start order. With ``backend='sim'`` the simulated
     hardware and the tissue simulation are included."""
@@ -100,7 +101,17 @@ def graph_spec(
         if seed is not None:
             ts["seed"] = seed
         specs.append(NodeSpec("tissue_sim", "needle_sim", "tissue_sim", ts, ("topic:/needle/tip_pose",)))
-    specs.append(NodeSpec("driver", "needle_driver", "driver", {"profile": profile, "backend": backend}, ("lifecycle",)))
+    # The driver watches the planner's liveliness lease (the planner offers 20 ms),
+    # so a killed planner stops the pulses within source_lease_s + the abort margin.
+    specs.append(
+        NodeSpec(
+            "driver",
+            "needle_driver",
+            "driver",
+            {"profile": profile, "backend": backend, "source_lease_s": source_lease_s},
+            ("lifecycle",),
+        )
+    )
     specs.append(
         NodeSpec(
             "planner",

@@ -40,7 +40,10 @@ F64 = NDArray[np.float64]
 class Actuation(Protocol):
     """The actuator space of one rig."""
 
-    profile: RigProfile
+    @property
+    def profile(self) -> RigProfile:
+        """The rig."""
+        ...
 
     @property
     def names(self) -> tuple[str, ...]:
@@ -163,7 +166,8 @@ class CoupledActuation:
         fast = self._newton(goal, 0.0 if seed is None else float(seed[1]))
         if fast is not None:
             return fast
-        res = solve_ik_coupled(profile=self.profile, target_xy_m=goal, mechanism=self.mechanism)
+        # BarMechanism exposes n_revolute as a property; ik.CoupledMechanism declares a plain attribute.
+        res = solve_ik_coupled(profile=self.profile, target_xy_m=goal, mechanism=self.mechanism)  # type: ignore[arg-type]
         if res.motor_angle_rad is None:
             raise UnreachableError(f"target {goal.tolist()} m: the coupled IK returned no motor angle")
         return np.array([res.q[0], res.motor_angle_rad])

@@ -38,8 +38,9 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..errors import InputError, NeedleError, UnreachableError
-from ..trajectory import HermiteTrajectory, PiecewiseCubic, Trajectory, splice
+from ..trajectory import HermiteTrajectory, Trajectory, splice
 from .plan import Planner, violation_text
+from .splicing import blend, shift, stop_trajectory
 from .strategies import joint_hermite
 
 __all__ = [
@@ -51,8 +52,6 @@ __all__ = [
     "Published",
     "StepOutput",
     "InsertionController",
-    "stop_trajectory",
-    "blend",
     "validate_controller_config",
 ]
 
@@ -144,51 +143,6 @@ class StepOutput(NamedTuple):
     outcome: Outcome | None
 
 
-def _shift(traj: Trajectory, t0_s: float) -> PiecewiseCubic:
-    b, c = traj.segment_coefficients()
-    return PiecewiseCubic(b + t0_s, c)
-
-
-def _ease(u: F64) -> tuple[F64, F64]:
-    return u * u * (3.0 - 2.0 * u), 6.0 * u * (1.0 - u)
-
-
-def blend(old: Trajectory, *, t_splice_s: float, t_end_s: float, delta: F64) -> HermiteTrajectory:
-    """``old(t) + delta * sigma((t - ts) / (te - ts))`` from ``t_splice_s`` on, exact at its knots.
-
-    The knots are the splice time, every breakpoint of ``old`` after it and the
-    blend's end, so each Hermite segment is exactly the (cubic) sum.
-    """
-    b, _ = old.segment_coefficients()
-    end = max(t_end_s, old.tf_s)
-    knots = np.unique(np.concatenate(([t_splice_s, t_end_s, end], b[(b > t_splice_s) & (b < end)])))
-    s = old.sample(knots)
-    u = np.clip((knots - t_splice_s) / (t_end_s - t_splice_s), 0.0, 1.0)
-    sig, dsig = _ease(u)
-    return HermiteTrajectory(knots, s.q + sig[:, None] * delta, s.qd + (dsig / (t_end_s - t_splice_s))[:, None] * delta)
-
-
-def stop_trajectory(planner: Planner, act: Trajectory, *, t_s: float) -> HermiteTrajectory:
-    """Constant deceleration of every actuator from its state at ``t_s`` to rest, within the limits.
-
-    Starts at the acceleration limit's 80 % and lengthens until the joint and
-    actuator limits hold (at most 12 tries; position limits are reported by
-    the caller's checks, not fixed here: the stop goes where the motion leads).
-    """
-    s = act.sample(t_s)
-    amax = np.asarray(planner.actuation.limits.acceleration_max)
-    tf = max(float(np.max(np.abs(s.qd) / (0.8 * amax))), 0.05)
-    stop = HermiteTrajectory(np.array([t_s, t_s + tf]), np.vstack((s.q, s.q + 0.5 * tf * s.qd)), np.vstack((s.qd, 0.0 * s.qd)))
-    for _ in range(12):
-        joints = joint_hermite(planner.actuation, stop, t0_s=t_s, tf_s=t_s + tf)
-        viol = [v for v in planner.violations(joints, stop) if v.kind != "position"]
-        if not viol:
-            break
-        tf *= 1.5
-        stop = HermiteTrajectory(np.array([t_s, t_s + tf]), np.vstack((s.q, s.q + 0.5 * tf * s.qd)), np.vstack((s.qd, 0.0 * s.qd)))
-    return stop
-
-
 class InsertionController:
     """Runs one insertion; see the module docstring.
 
@@ -220,6 +174,7 @@ class InsertionController:
         self._last_replan = -math.inf
         self._hold_since: float | None = None
         self._note = ""
+        self._last: Published | None = None
 
     # ------------------------------------------------------------------ helpers
 
@@ -236,7 +191,7 @@ class InsertionController:
             return self.planner.home_q()
         s = self._act.sample(t_s)
         q, _ = self.planner.actuation.to_joints(s.q[None, :], s.qd[None, :])
-        return q[0]
+        return np.asarray(q[0], dtype=np.float64)
 
     def _feedback(self, obs: Observation) -> Feedback:
         tip, heading, _ = self._tip(obs)
@@ -253,9 +208,17 @@ class InsertionController:
 
     def _publish(self, new_act: Trajectory, *, t_s: float, t_end_s: float, reason: str) -> Published:
         joints = joint_hermite(self.planner.actuation, new_act, t0_s=t_s, tf_s=t_end_s)
+        if self._last is not None:
+            # Start exactly where the consumer's rebuild of the running trajectory is (it differs
+            # from the exact mechanism map by < HERMITE_TOL in position, a little more in velocity).
+            run = self._last.joints.sample(t_s - self._last.t0_s)
+            q, qd = joints.knot_q.copy(), joints.knot_qd.copy()
+            q[0], qd[0] = run.q, run.qd
+            joints = HermiteTrajectory(joints.knot_t_s, q, qd)
         self._act = new_act if self._act is None else splice(self._act, new_act, t_splice_s=t_s)
         self._end_s = t_end_s
-        return Published(t_s, joints, reason)
+        self._last = Published(t_s, joints, reason)
+        return self._last
 
     def _stale(self, obs: Observation) -> float | None:
         """Age of the tip pose when it is stale (closed loop), else None."""
@@ -319,7 +282,7 @@ class InsertionController:
         t0 = obs.t_s + self.config.splice_lead_s
         self._t_begin = t0
         self._goal_a = np.asarray(planned.actuator.sample(planned.duration_s).q)
-        pub = self._publish(_shift(planned.actuator, t0), t_s=t0, t_end_s=t0 + planned.duration_s, reason="plan")
+        pub = self._publish(shift(planned.actuator, t0), t_s=t0, t_end_s=t0 + planned.duration_s, reason="plan")
         self._last_replan = obs.t_s
         self.phase = Phase.INSERTING
         return StepOutput(pub, self._feedback(obs), None)
@@ -336,8 +299,8 @@ class InsertionController:
                 self._hold_since = obs.t_s
                 ts = obs.t_s + cfg.splice_lead_s
                 stop = stop_trajectory(self.planner, self._act, t_s=ts)
-                pub = self._publish(stop, t_s=ts, t_end_s=stop.tf_s, reason="hold: stale tip pose")
-                return StepOutput(pub, self._feedback(obs), None)
+                held = self._publish(stop, t_s=ts, t_end_s=stop.tf_s, reason="hold: stale tip pose")
+                return StepOutput(held, self._feedback(obs), None)
             assert self._hold_since is not None
             if obs.t_s - self._hold_since > cfg.max_hold_s:
                 return self._finish(obs, False, (
@@ -347,10 +310,10 @@ class InsertionController:
         if self.phase == Phase.HOLDING:
             self._hold_since = None
             self.phase = Phase.INSERTING
-            pub = self._retarget(obs, force=True)
+            resumed = self._retarget(obs, force=True)
             self._last_replan = obs.t_s
-            return StepOutput(pub, self._feedback(obs), None)
-        pub = None
+            return StepOutput(resumed, self._feedback(obs), None)
+        pub: Published | None = None
         if cfg.closed_loop and obs.t_s - self._last_replan >= cfg.replan_period_s:
             self._last_replan = obs.t_s
             pub = self._retarget(obs, force=False)
@@ -384,7 +347,7 @@ class InsertionController:
 
     def abort(self, obs: Observation, message: str) -> StepOutput:
         """Publish a stop trajectory (if anything runs) and finish with ``message``."""
-        pub = None
+        pub: Published | None = None
         if self._act is not None and self.phase != Phase.DONE:
             ts = obs.t_s + self.config.splice_lead_s
             stop = stop_trajectory(self.planner, self._act, t_s=ts)

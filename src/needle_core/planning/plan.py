@@ -142,6 +142,7 @@ class Planner:
         self.config = config
         self.profile = profile if profile is not None else load_profile(config.profile)
         self.actuation: Actuation = actuation_for(self.profile)
+        self._n_hint: dict[str, int] = {}
 
     # ------------------------------------------------------------------ state
 
@@ -212,7 +213,7 @@ class Planner:
             return PlanResult(False, str(exc), None)
         tip_err = float(np.hypot(*(planned.tip_xy_m[-1] - target)))
         msg = (f"strategy={strategy} duration={planned.duration_s:.6g} s knots={planned.joints.knot_t_s.size} "
-               f"tip_error={tip_err:.3g} m bending_energy={planned.bending_energy_j:.6g} J")
+               f"tip_error={tip_err:.3g} m")
         return PlanResult(True, msg, planned)
 
     def plan_from(self, *, a0: F64, target_xy_m: F64, duration_s: float, strategy: str) -> PlannedTrajectory:
@@ -228,9 +229,12 @@ class Planner:
 
         def make(t: float) -> PlannedTrajectory:
             return build(strategy=strategy, actuation=self.actuation, a0=a0, target_xy_m=target_xy_m,
-                         tf_s=t, a_goal=a_goal, n_via=self.config.n_via)
+                         tf_s=t, a_goal=a_goal, n_via=self.config.n_via, n_hint=self._n_hint.get(strategy))
 
         planned, viol, tf_ok = self._fit(make, tf, grow=not user)
+        if not self.actuation.joints_are_linear:
+            # Knot count that sufficed, as a first guess for the next plan (the check still decides).
+            self._n_hint[strategy] = planned.n_intervals_hint
         if viol:
             if user and tf_ok is not None:
                 raise LimitError(violation_text(viol, prefix=f"duration {tf:.6g} s is too short: ")

@@ -30,6 +30,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import cached_property
 from typing import Callable
 
 import numpy as np
@@ -48,6 +49,7 @@ __all__ = [
     "PlannedTrajectory",
     "TipPath",
     "joint_hermite",
+    "joint_hermite_sized",
     "cubic_actuator",
     "via_point_actuator",
     "straight_path",
@@ -81,7 +83,14 @@ class PlannedTrajectory:
     tip_heading_rad : ndarray, shape (K,)
     target_xy_m : ndarray, shape (2,)
     bending_energy_j : float
-        EI/2 int kappa^2 ds along the predicted tip path (J).
+        EI/2 int kappa^2 ds along the predicted tip path (J); computed on
+        first access (256 samples of the rebuilt trajectory).
+    ei_nm2 : float
+        Flexural rigidity used for the energy (N m^2).
+    lengths_m : ndarray, shape (n_joints,)
+        Link lengths used for the tip path (m).
+    n_intervals_hint : int
+        Knot intervals predicted to suffice for a similar plan (``joint_hermite_sized``).
     """
 
     strategy: str
@@ -92,7 +101,14 @@ class PlannedTrajectory:
     tip_xy_m: F64
     tip_heading_rad: F64
     target_xy_m: F64
-    bending_energy_j: float
+    ei_nm2: float
+    lengths_m: F64
+    n_intervals_hint: int = 0
+
+    @cached_property
+    def bending_energy_j(self) -> float:
+        t = np.linspace(self.joints.t0_s, self.joints.tf_s, 256)
+        return path_bending_energy(tip_position(self.lengths_m, self.joints.sample(t).q), ei_nm2=self.ei_nm2)
 
     @property
     def duration_s(self) -> float:
@@ -113,8 +129,27 @@ def _breaks(traj: Trajectory) -> F64:
 
 
 def joint_hermite(
-    actuation: Actuation, actuator: Trajectory, *, t0_s: float, tf_s: float, tol: float = HERMITE_TOL
+    actuation: Actuation,
+    actuator: Trajectory,
+    *,
+    t0_s: float,
+    tf_s: float,
+    tol: float = HERMITE_TOL,
+    n_hint: int | None = None,
 ) -> HermiteTrajectory:
+    """See :func:`joint_hermite_sized` (this drops the size prediction)."""
+    return joint_hermite_sized(actuation, actuator, t0_s=t0_s, tf_s=tf_s, tol=tol, n_hint=n_hint)[0]
+
+
+def joint_hermite_sized(
+    actuation: Actuation,
+    actuator: Trajectory,
+    *,
+    t0_s: float,
+    tf_s: float,
+    tol: float = HERMITE_TOL,
+    n_hint: int | None = None,
+) -> tuple[HermiteTrajectory, int]:
     """Hermite knots of the joint trajectory mapped from ``actuator`` on [t0_s, tf_s].
 
     Knot times are relative to ``t0_s``. For independent joints the knots are
@@ -122,20 +157,28 @@ def joint_hermite(
     actuator segment is subdivided until the rebuild is within ``tol`` of the
     mapped value at every sub-interval's midpoint (the Hermite error peaks
     there for a smooth function); the subdivision is refined per segment.
+    ``n_hint`` (sub-intervals over the whole window, e.g. what the previous
+    plan needed) sets the first subdivision; the check still decides.
 
     Returns
     -------
     HermiteTrajectory
         Positions and velocities of every joint at every knot.
+    int
+        Sub-intervals predicted (h^4 error law) to suffice for a similar
+        trajectory: a good ``n_hint`` for the next call.
     """
     b = _breaks(actuator)
     inner = b[(b > t0_s) & (b < tf_s)]
     edges = np.concatenate(([t0_s], inner, [tf_s]))
     if actuation.joints_are_linear:
         s = actuator.sample(edges)
-        return HermiteTrajectory(edges - t0_s, s.q, s.qd)
+        return HermiteTrajectory(edges - t0_s, s.q, s.qd), edges.size - 1
     widths = np.diff(edges)
-    m = np.maximum(1, np.ceil(widths / _H0_S)).astype(int)
+    if n_hint is not None and n_hint > 0:
+        m = np.maximum(1, np.ceil(widths * (n_hint / (tf_s - t0_s)))).astype(int)
+    else:
+        m = np.maximum(1, np.ceil(widths / _H0_S)).astype(int)
     for _ in range(6):
         if m.size == 1:
             t = np.linspace(edges[0], edges[1], int(m[0]) + 1)
@@ -152,7 +195,8 @@ def joint_hermite(
         per_seg = np.zeros(m.size)
         np.maximum.at(per_seg, np.repeat(np.arange(m.size), m), err)
         if np.all(per_seg <= tol):
-            return HermiteTrajectory(t - t0_s, q, qd)
+            need = np.ceil(m * (np.maximum(per_seg, 1e-300) / (0.2 * tol)) ** 0.25)
+            return HermiteTrajectory(t - t0_s, q, qd), int(max(np.sum(np.minimum(need, m)), 1))
         # Hermite error falls as h^4: aim a little below the tolerance.
         grow = np.where(per_seg > tol, np.ceil(m * (per_seg / (0.2 * tol)) ** 0.25), m)
         m = np.maximum(m, grow.astype(int))
@@ -316,11 +360,12 @@ def build(
     tf_s: float,
     a_goal: F64 | None = None,
     n_via: int = 16,
-    energy_samples: int = 256,
+    n_hint: int | None = None,
 ) -> PlannedTrajectory:
     """Plan one strategy for duration ``tf_s`` (no limit checks: see ``plan.plan``).
 
-    ``a_goal`` (actuator IK of the target) is reused by ``cubic`` when given.
+    ``a_goal`` (actuator IK of the target) is reused by ``cubic`` when given;
+    ``n_hint`` is passed to :func:`joint_hermite`.
     """
     prof = actuation.profile
     lengths = prof.geometry.lengths_m
@@ -342,11 +387,9 @@ def build(
         act, _ = via_point_actuator(actuation=actuation, path=path, a0=a0, tf_s=tf_s, n_via=n_via)
     else:
         raise InputError("strategy", strategy, f"expected one of {', '.join(STRATEGIES)}")
-    joints = joint_hermite(actuation, act, t0_s=0.0, tf_s=tf_s)
+    joints, n_next = joint_hermite_sized(actuation, act, t0_s=0.0, tf_s=tf_s, n_hint=n_hint)
     tip = tip_position(lengths, joints.knot_q)
     heading = np.sum(joints.knot_q[:, 1:], axis=1)
-    tip_dense = tip_position(lengths, joints.sample(np.linspace(0.0, tf_s, energy_samples)).q)
-    energy = path_bending_energy(tip_dense, ei_nm2=prof.flexural_rigidity_nm2)
     return PlannedTrajectory(
         strategy=strategy,
         joint_names=prof.joint_names,
@@ -356,5 +399,7 @@ def build(
         tip_xy_m=tip,
         tip_heading_rad=heading,
         target_xy_m=np.asarray(target_xy_m, dtype=np.float64),
-        bending_energy_j=energy,
+        ei_nm2=prof.flexural_rigidity_nm2,
+        lengths_m=lengths,
+        n_intervals_hint=n_next,
     )

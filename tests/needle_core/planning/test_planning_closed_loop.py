@@ -1,4 +1,4 @@
-"""The ROS-free insertion controller against an ideal rig (tests/needle_core/planning/rig_sim.py)."""
+"""The ROS-free insertion controller against an ideal rig (tests/needle_core/planning/planning_rig_sim.py)."""
 
 from __future__ import annotations
 
@@ -6,10 +6,11 @@ import math
 
 import numpy as np
 import pytest
-from rig_sim import IdealRig
+from planning_rig_sim import IdealRig
 
 from needle_core.planning import Planner, PlannerConfig
-from needle_core.planning.closed_loop import ControllerConfig, InsertionController, Phase, blend
+from needle_core.planning.closed_loop import ControllerConfig, InsertionController, Phase
+from needle_core.planning.splicing import blend, stop_trajectory
 from needle_core.trajectory import check_limits, rest_to_rest
 
 PROTO = Planner(config=PlannerConfig(profile="prototype"))
@@ -37,8 +38,8 @@ def check_published(rig: IdealRig) -> None:
     lim, names = PROTO.profile.limits, PROTO.profile.joint_names
     for prev, cur in zip(rig.running, rig.running[1:]):
         s_old = prev.joints.sample(cur.t0_s - prev.t0_s)
-        np.testing.assert_allclose(cur.joints.knot_q[0], s_old.q, atol=1e-9)
-        np.testing.assert_allclose(cur.joints.knot_qd[0], s_old.qd, atol=1e-9)
+        np.testing.assert_allclose(cur.joints.knot_q[0], s_old.q, atol=1e-12)
+        np.testing.assert_allclose(cur.joints.knot_qd[0], s_old.qd, atol=1e-12)
     for p in rig.running:
         assert check_limits(p.joints, limits=lim, names=names) == []
 
@@ -118,3 +119,16 @@ def test_blend_is_old_plus_smoothstep_delta() -> None:
     want = old.sample(t).q + (u * u * (3 - 2 * u))[:, None] * delta
     np.testing.assert_allclose(b.sample(t).q, want, atol=1e-15)
     np.testing.assert_allclose(b.knot_qd[0], old.sample(0.7).qd, atol=1e-15)
+
+
+@pytest.mark.parametrize("t_stop", [0.5, 2.0, 3.2, 3.7])
+def test_stop_near_the_stroke_end_stays_within_limits(t_stop: float) -> None:
+    from needle_core.planning.strategies import joint_hermite
+
+    # Eq 3.7 to the end of the stroke in 3.8 s: peak speed 1.5 * 0.05 / 3.8 = 0.0197 m/s (limit 0.02)
+    act = rest_to_rest(q0=[0.0, 0.0], qf=[0.05, 0.3], tf_s=3.8)
+    stop = stop_trajectory(PROTO, act, t_s=t_stop)
+    joints = joint_hermite(PROTO.actuation, stop, t0_s=t_stop, tf_s=stop.tf_s)
+    assert check_limits(joints, limits=PROTO.profile.limits, names=PROTO.profile.joint_names) == []
+    np.testing.assert_allclose(joints.knot_qd[-1], 0.0, atol=1e-15)
+    np.testing.assert_allclose(stop.knot_q[0], act.sample(t_stop).q, atol=1e-15)

@@ -3,7 +3,10 @@
 from __future__ import annotations
 
 import math
+import os
+import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -20,7 +23,11 @@ TARGET = np.array([0.22, 0.002])
 
 
 def test_core_does_not_import_rclpy() -> None:
-    assert "rclpy" not in sys.modules
+    code = "import sys, needle_core.planning.closed_loop, needle_core.planning.plan; print('rclpy' in sys.modules)"
+    src = str(Path(__file__).resolve().parents[3] / "src")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True,
+                         env={**os.environ, "PYTHONPATH": src})
+    assert out.stdout.strip() == "False"
 
 
 def test_arc_energy_is_ei_length_over_twice_radius_squared() -> None:

@@ -135,3 +135,14 @@ def test_warm_newton_ik_matches_solve_ik_coupled() -> None:
         ref = solve_ik_coupled(profile=PROTO.profile, target_xy_m=target, mechanism=act.mechanism)
         assert fast[0] == pytest.approx(ref.q[0], abs=1e-12)
         assert fast[1] == pytest.approx(ref.motor_angle_rad, abs=1e-10)
+
+
+def test_knot_hint_from_previous_plans_keeps_the_rebuild_within_1e9() -> None:
+    planner = Planner(config=PlannerConfig(profile="prototype"))
+    for target in [(0.25, 0.0), (0.205, 0.0028), (0.21, 0.0015), (0.2012, -0.0027), (0.21, 0.0015)]:
+        r = planner.plan(PlanRequest(target_x_m=target[0], target_y_m=target[1]))
+        assert r.success, r.message
+        p = r.planned
+        t = np.linspace(0.0, p.duration_s, 20001)
+        exact = _theta(planner.profile, p.actuator.sample(t).q[:, 1])
+        assert np.max(np.abs(p.joints.sample(t).q[:, 1:] - exact)) < 1e-9

@@ -1,0 +1,422 @@
+"""The ``planner`` node: targets to trajectories, open or closed loop.
+
+Three tiers: ``needle_core.planning`` does the work (``Planner``,
+``InsertionController``), :class:`PlannerNode` only wires it to ROS, and
+:func:`main` spins it. Messages are converted in ``conversions.py``.
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+import traceback
+from typing import Any
+
+import numpy as np
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import Point, PoseStamped
+from needle_core.errors import NeedleError
+from needle_core.planning import Planner, PlannerConfig, STRATEGIES
+from needle_core.planning.closed_loop import ControllerConfig, InsertionController, Observation, StepOutput
+from needle_interfaces.action import Insert
+from needle_interfaces.srv import PlanInsertion
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType, SetParametersResult
+from rclpy.action import ActionServer, CancelResponse, GoalResponse
+from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallbackGroup
+from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.duration import Duration
+from rclpy.qos import LivelinessPolicy, QoSProfile, QoSReliabilityPolicy, qos_profile_sensor_data
+from sensor_msgs.msg import JointState
+from trajectory_msgs.msg import JointTrajectory
+
+from . import conversions as cv
+
+__all__ = ["PlannerNode", "main", "PARAMETERS"]
+
+MODES = ("open_loop", "closed_loop")
+
+# name: (default, description, (low, high) or choices)
+PARAMETERS: dict[str, tuple[Any, str, Any]] = {
+    "profile": ("prototype", "rig profile name or YAML path (changed only while no goal runs)", None),
+    "insertion_speed_mps": (0.003, "tip speed that sets default durations (m/s); thesis 3 mm/s", (1e-5, 0.02)),
+    "control_rate_hz": (20.0, "monitoring and feedback rate (Hz)", (10.0, 200.0)),
+    "replan_period_s": (0.2, "closed loop: time between corrections (s)", (0.02, 5.0)),
+    "goal_tolerance_m": (5e-4, "success radius around the target (m)", (1e-6, 0.01)),
+    "stale_pose_timeout_s": (0.5, "closed loop: a tip pose older than this holds the rig (s)", (0.02, 10.0)),
+    "max_hold_s": (2.0, "closed loop: holding longer than this aborts (s)", (0.1, 60.0)),
+    "splice_lead_s": (0.1, "a new trajectory starts this long after it is computed (s)", (0.0, 1.0)),
+    "liveliness_lease_s": (0.02, "DDS liveliness lease offered on /needle/joint_trajectory, so the driver's "
+                           "watchdog sees this node die within its source_lease_s (s)", (0.005, 10.0)),
+    "settle_timeout_s": (3.0, "time after the planned end to reach the tolerance (s)", (0.1, 60.0)),
+    "consumer_timeout_s": (3.0, "a goal waits this long for the trajectory subscribers (s)", (0.0, 60.0)),
+    "min_trajectory_subscribers": (1, "matched subscribers of /needle/joint_trajectory a goal waits for", (1, 16)),
+    "mode": ("open_loop", "default loop; a goal with closed_loop=true always runs closed loop", MODES),
+    "default_strategy": ("cubic", "strategy used when a request's strategy is ''", STRATEGIES),
+}
+
+
+def _descriptor(name: str) -> ParameterDescriptor:
+    default, text, rng = PARAMETERS[name]
+    if isinstance(default, int) and not isinstance(default, bool):
+        lo, hi = rng
+        return ParameterDescriptor(
+            name=name, type=ParameterType.PARAMETER_INTEGER, description=text,
+            integer_range=[IntegerRange(from_value=lo, to_value=hi, step=1)],
+        )
+    if isinstance(default, float):
+        lo, hi = rng
+        return ParameterDescriptor(
+            name=name, type=ParameterType.PARAMETER_DOUBLE, description=text,
+            floating_point_range=[FloatingPointRange(from_value=lo, to_value=hi, step=0.0)],
+        )
+    extra = f"one of {', '.join(rng)}" if rng else ""
+    return ParameterDescriptor(name=name, type=ParameterType.PARAMETER_STRING, description=text,
+                               additional_constraints=extra)
+
+
+def check_parameter(name: str, value: Any) -> str | None:
+    """The reason ``value`` is not acceptable for ``name``, or None."""
+    if name not in PARAMETERS:
+        return None
+    default, _, rng = PARAMETERS[name]
+    if isinstance(default, int) and not isinstance(default, bool):
+        if isinstance(value, bool) or not isinstance(value, int):
+            return f"{name}: got {value!r}, expected an integer"
+        lo, hi = rng
+        if not lo <= value <= hi:
+            return f"{name}: {value} is outside {lo}..{hi}"
+        return None
+    if isinstance(default, float):
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            return f"{name}: got {value!r}, expected a number"
+        v = float(value)
+        lo, hi = rng
+        if not math.isfinite(v):
+            return f"{name}: got {v!r}, must be finite"
+        if v < lo:
+            return f"{name}: {v:g} is below limit {lo:g} by {lo - v:.3g}"
+        if v > hi:
+            return f"{name}: {v:g} exceeds limit {hi:g} by {v - hi:.3g}"
+        return None
+    if not isinstance(value, str):
+        return f"{name}: got {value!r}, expected a string"
+    if rng and value not in rng:
+        return f"{name}: got {value!r}, expected one of {', '.join(rng)}"
+    return None
+
+
+class PlannerNode(Node):
+    """Plans needle insertions and runs them, open or closed loop.
+
+    Parameters
+    ----------
+    profile (str, prototype), insertion_speed_mps (0.003), control_rate_hz (20),
+    replan_period_s (0.2), goal_tolerance_m (5e-4), stale_pose_timeout_s (0.5),
+    max_hold_s (2.0), splice_lead_s (0.1), liveliness_lease_s (0.02), settle_timeout_s (3.0), consumer_timeout_s (3.0),
+    min_trajectory_subscribers (1),
+    mode (open_loop | closed_loop), default_strategy (cubic | spline | wave | min_energy).
+    Ranges in ``PARAMETERS``; a rejected set names the parameter and the limit.
+
+    Subscriptions
+    -------------
+    /needle/joint_states (sensor_msgs/JointState), /needle/tip_pose
+    (geometry_msgs/PoseStamped), /diagnostics (diagnostic_msgs/DiagnosticArray:
+    status 'driver', key 'estop_latched').
+
+    Publications
+    ------------
+    /needle/joint_trajectory (trajectory_msgs/JointTrajectory, reliable, depth 10):
+    positions and velocities at every point; header.stamp is the trajectory's
+    start, and a trajectory replaces the running one from that instant.
+
+    Services
+    --------
+    /needle/plan (needle_interfaces/srv/PlanInsertion): plan only.
+
+    Actions
+    -------
+    /needle/insert (needle_interfaces/action/Insert): plan, publish, monitor,
+    correct. One goal at a time: a goal that arrives while another runs (or
+    while the rig is e-stopped, or with bad fields) is accepted only to be
+    aborted at once with ``message`` "rejected: <reason>" (a ROS 2 goal
+    response cannot carry a reason).
+    """
+
+    def __init__(self) -> None:
+        super().__init__("planner")
+        for name in PARAMETERS:
+            self.declare_parameter(name, PARAMETERS[name][0], _descriptor(name))
+        values = {n: self.get_parameter(n).value for n in PARAMETERS}
+        for n, v in values.items():
+            reason = check_parameter(n, v)
+            if reason:
+                raise NeedleError(reason)
+        self._values = values
+        self._planner = self._make_planner(values)
+        self._lock = threading.Lock()
+        self._active: Any = None
+        self._q: np.ndarray | None = None
+        self._q_ns: int | None = None
+        self._tip: np.ndarray | None = None
+        self._tip_ns: int | None = None
+        self._estop: bool | None = None
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+
+        reentrant = ReentrantCallbackGroup()
+        inputs = MutuallyExclusiveCallbackGroup()
+        self.create_subscription(JointState, "/needle/joint_states", self._on_joint_state, qos_profile_sensor_data,
+                                 callback_group=inputs)
+        self.create_subscription(PoseStamped, "/needle/tip_pose", self._on_tip_pose, qos_profile_sensor_data,
+                                 callback_group=inputs)
+        # Best effort matches both reliable and best-effort publishers of the inputs.
+        self.create_subscription(DiagnosticArray, "/diagnostics", self._on_diagnostics, qos_profile_sensor_data,
+                                 callback_group=inputs)
+        traj_qos = QoSProfile(depth=10, reliability=QoSReliabilityPolicy.RELIABLE)
+        # An offered lease no longer than the driver's requested one keeps the two
+        # compatible and lets the driver trip its watchdog when this process dies.
+        traj_qos.liveliness = LivelinessPolicy.AUTOMATIC
+        traj_qos.liveliness_lease_duration = Duration(seconds=float(self.get_parameter("liveliness_lease_s").value))
+        self._traj_pub = self.create_publisher(JointTrajectory, "/needle/joint_trajectory", traj_qos)
+        self.create_service(PlanInsertion, "/needle/plan", self._on_plan, callback_group=reentrant)
+        self._action = ActionServer(
+            self, Insert, "/needle/insert", self._execute, callback_group=reentrant,
+            goal_callback=lambda _goal: GoalResponse.ACCEPT, cancel_callback=lambda _h: CancelResponse.ACCEPT,
+        )
+        self.get_logger().info(f"planner ready: profile {self._planner.profile.name}, mode {values['mode']}")
+
+    # ------------------------------------------------------------------ parameters
+
+    @staticmethod
+    def _make_planner(values: dict[str, Any]) -> Planner:
+        return Planner(config=PlannerConfig(profile=values["profile"], insertion_speed_mps=values["insertion_speed_mps"],
+                                            default_strategy=values["default_strategy"]))
+
+    def _on_set_parameters(self, params: list[Parameter[Any]]) -> SetParametersResult:
+        proposed = dict(self._values)
+        for p in params:
+            reason = check_parameter(p.name, p.value)
+            if reason:
+                return SetParametersResult(successful=False, reason=reason)
+            if p.name in proposed:
+                proposed[p.name] = p.value
+        if proposed["profile"] != self._values["profile"] and self._active is not None:
+            return SetParametersResult(successful=False, reason="profile: cannot change while an insertion runs")
+        try:
+            planner = self._make_planner(proposed)
+        except NeedleError as exc:
+            return SetParametersResult(successful=False, reason=str(exc))
+        self._values, self._planner = proposed, planner
+        return SetParametersResult(successful=True)
+
+    # ------------------------------------------------------------------ inputs
+
+    def _now_ns(self) -> int:
+        return int(self.get_clock().now().nanoseconds)
+
+    def _on_joint_state(self, msg: JointState) -> None:
+        q = cv.joint_state_to_q(msg, self._planner.profile.joint_names)
+        if q is None:
+            return
+        stamp = cv.time_to_ns(msg.header.stamp)
+        with self._lock:
+            self._q, self._q_ns = q, stamp if stamp > 0 else self._now_ns()
+
+    def _on_tip_pose(self, msg: PoseStamped) -> None:
+        got = cv.pose_stamped_to_xy(msg)
+        if got is None:
+            return
+        with self._lock:
+            self._tip, self._tip_ns = got[0], got[1] if got[1] > 0 else self._now_ns()
+
+    def _on_diagnostics(self, msg: DiagnosticArray) -> None:
+        latched = cv.estop_latched(msg)
+        if latched is not None:
+            self._estop = latched
+
+    def _observe(self, epoch_ns: int) -> Observation:
+        now = self._now_ns()
+        with self._lock:
+            q, q_ns, tip, tip_ns = self._q, self._q_ns, self._tip, self._tip_ns
+
+        def rel(ns: int | None) -> float | None:
+            return None if ns is None else (ns - epoch_ns) * 1e-9
+
+        return Observation((now - epoch_ns) * 1e-9, None if q is None else q.copy(), rel(q_ns),
+                           None if tip is None else tip.copy(), rel(tip_ns))
+
+    # ------------------------------------------------------------------ service
+
+    def _on_plan(self, request: PlanInsertion.Request, response: PlanInsertion.Response) -> PlanInsertion.Response:
+        try:
+            planner = self._planner
+            with self._lock:
+                start_q = None if self._q is None else self._q.copy()
+            if start_q is not None:
+                lim = planner.profile.limits
+                start_q = np.clip(start_q, lim.position_min, lim.position_max)
+            result = planner.plan(cv.plan_request_from_fields(request.target, request.duration, request.strategy, start_q))
+            response.success, response.message = result.success, result.message
+            if result.planned is not None:
+                stamp = self._now_ns()
+                p = result.planned
+                response.trajectory = cv.hermite_to_msg(p.joint_names, p.joints, stamp_ns=stamp)
+                response.tip_path = cv.tip_path_to_pose_array(p.tip_xy_m, p.tip_heading_rad, stamp_ns=stamp)
+                response.bending_energy = float(p.bending_energy_j)
+        except Exception as exc:  # the node must survive any request; the reason goes back to the caller
+            self.get_logger().error(f"/needle/plan failed: {traceback.format_exc()}")
+            response.success, response.message = False, f"internal error: {type(exc).__name__}: {exc}"
+        return response
+
+    # ------------------------------------------------------------------ action
+
+    def _publish(self, out: StepOutput, epoch_ns: int) -> None:
+        if out.publish is not None:
+            stamp = epoch_ns + int(round(out.publish.t0_s * 1e9))
+            self._traj_pub.publish(cv.hermite_to_msg(self._planner.profile.joint_names, out.publish.joints, stamp_ns=stamp))
+
+    def _feedback(self, goal_handle: Any, out: StepOutput) -> None:
+        fb = Insert.Feedback()
+        fb.tip = cv.xy_to_pose(out.feedback.tip_xy_m, out.feedback.heading_rad)
+        fb.distance_to_target = float(out.feedback.distance_m)
+        fb.phase = out.feedback.phase.value
+        fb.progress = float(out.feedback.progress)
+        goal_handle.publish_feedback(fb)
+
+    @staticmethod
+    def _result(success: bool, message: str, tip: Any = None, error: float = math.nan, duration: float = 0.0) -> Insert.Result:
+        res = Insert.Result(success=success, message=message, error=float(error), duration=float(duration))
+        if tip is not None:
+            res.final_tip = Point(x=float(tip[0]), y=float(tip[1]), z=0.0)
+        return res
+
+    def _refuse(self, goal_handle: Any, reason: str) -> Insert.Result:
+        self.get_logger().warning(f"insert goal rejected: {reason}")
+        goal_handle.abort()
+        return self._result(False, f"rejected: {reason}")
+
+    def _goal_problem(self, goal: Insert.Goal) -> str | None:
+        if self._estop:
+            return "e-stop latched (diagnostics 'driver' estop_latched = true): release it first"
+        try:
+            self._planner.validate(cv.plan_request_from_fields(goal.target, goal.duration, "", None))
+        except NeedleError as exc:
+            return str(exc)
+        return None
+
+    def _wait_for_consumer(self, gate: threading.Event, timeout_s: float, count: int) -> str | None:
+        """None once /needle/joint_trajectory has ``count`` matched subscribers, else the reason.
+
+        A trajectory published before the driver has matched the publisher is lost (reliable,
+        volatile), so a goal does not start until its consumers are listening.
+        """
+        deadline = self._now_ns() + int(timeout_s * 1e9)
+        while (have := self._traj_pub.get_subscription_count()) < count:
+            if self._now_ns() > deadline:
+                return (f"no subscriber on /needle/joint_trajectory after consumer_timeout_s {timeout_s:g} s "
+                        f"({have} matched, min_trajectory_subscribers {count}; is the driver running?)")
+            gate.wait(0.01)
+        return None
+
+    def _execute(self, goal_handle: Any) -> Insert.Result:
+        try:
+            return self._run(goal_handle)
+        except Exception as exc:  # never let an exception kill the executor thread; report it
+            self.get_logger().error(f"/needle/insert failed: {traceback.format_exc()}")
+            with self._lock:
+                if self._active is goal_handle:
+                    self._active = None
+            goal_handle.abort()
+            return self._result(False, f"internal error: {type(exc).__name__}: {exc}")
+
+    def _run(self, goal_handle: Any) -> Insert.Result:
+        goal = goal_handle.request
+        with self._lock:
+            busy = self._active is not None
+            if not busy:
+                self._active = goal_handle
+        if busy:
+            return self._refuse(goal_handle, "another insertion is running; cancel it first")
+        try:
+            problem = self._goal_problem(goal)
+            if problem:
+                return self._refuse(goal_handle, problem)
+            return self._monitor(goal_handle, goal)
+        finally:
+            with self._lock:
+                self._active = None
+
+    def _monitor(self, goal_handle: Any, goal: Insert.Goal) -> Insert.Result:
+        v = self._values
+        closed = bool(goal.closed_loop) or v["mode"] == "closed_loop"
+        cfg = ControllerConfig(
+            closed_loop=closed, replan_period_s=v["replan_period_s"], goal_tolerance_m=v["goal_tolerance_m"],
+            stale_pose_timeout_s=v["stale_pose_timeout_s"], splice_lead_s=v["splice_lead_s"],
+            max_hold_s=v["max_hold_s"], settle_timeout_s=v["settle_timeout_s"],
+        )
+        planner = self._planner
+        gate = threading.Event()
+        waited = self._wait_for_consumer(gate, v["consumer_timeout_s"], v["min_trajectory_subscribers"])
+        if waited is not None:
+            goal_handle.abort()
+            return self._result(False, waited)
+        ctrl = InsertionController(planner=planner, target_xy_m=np.array([goal.target.x, goal.target.y]),
+                                   duration_s=goal.duration, strategy="", config=cfg)
+        epoch = self._now_ns()
+        period = 1.0 / v["control_rate_hz"]
+        out = ctrl.start(self._observe(epoch))
+        self._publish(out, epoch)
+        self._feedback(goal_handle, out)
+        next_t = (self._now_ns() - epoch) * 1e-9
+        while out.outcome is None:
+            next_t += period
+            gate.wait(max(0.0, next_t - (self._now_ns() - epoch) * 1e-9))
+            obs = self._observe(epoch)
+            if not rclpy.ok() or not goal_handle.is_active:
+                out = ctrl.abort(obs, "planner shutting down")
+            elif goal_handle.is_cancel_requested:
+                out = ctrl.cancel(obs)
+            elif self._estop:
+                out = ctrl.abort(obs, "e-stop latched during the insertion (diagnostics 'driver' estop_latched)")
+            else:
+                out = ctrl.step(obs)
+            self._publish(out, epoch)
+            if out.outcome is None:
+                self._feedback(goal_handle, out)
+        o = out.outcome
+        self._feedback(goal_handle, out)
+        result = self._result(o.success, o.message, o.final_tip_xy_m, o.error_m, o.duration_s)
+        if o.message == "cancelled":
+            goal_handle.canceled()
+        elif o.success:
+            goal_handle.succeed()
+        else:
+            goal_handle.abort()
+        self.get_logger().info(f"insert goal finished: {o.message}")
+        return result
+
+
+def main(args: list[str] | None = None) -> None:
+    rclpy.init(args=args)
+    try:
+        node = PlannerNode()
+    except Exception as exc:  # a bad parameter override at start-up: say which and exit non-zero
+        print(f"planner: bad configuration: {exc}", flush=True)
+        rclpy.try_shutdown()
+        raise SystemExit(2) from None
+    executor = MultiThreadedExecutor(num_threads=4)
+    executor.add_node(node)
+    try:
+        executor.spin()
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        executor.shutdown()
+        node.destroy_node()
+        rclpy.try_shutdown()
+
+
+if __name__ == "__main__":
+    main()
