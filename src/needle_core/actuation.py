@@ -30,7 +30,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import replace
-from typing import Mapping, NamedTuple
+from typing import Mapping, NamedTuple, TypedDict
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -116,6 +116,17 @@ class PulsePlan(NamedTuple):
     schedules: dict[str, StepSchedule]
     pulse_width_s: dict[str, float]
     duration_s: float
+
+
+class _ValidateArgs(TypedDict):
+    """The keywords :func:`plan_pulses` hands unchanged to both of its validations."""
+
+    profile: RigProfile
+    current_q: ArrayLike | None
+    start_tolerance: float | None
+    mechanism: BarMechanism | None
+    bounds: TrajectoryBounds
+    unactuated: str
 
 
 def motor_profile(profile: RigProfile, motor: str) -> MotorProfile:
@@ -276,10 +287,10 @@ def plan_pulses(
     mech = mechanism
     if profile.coupled and mech is None:
         mech = BarMechanism.from_profile(profile)
-    common = dict(profile=profile, current_q=current_q, start_tolerance=start_tolerance, mechanism=mech, bounds=bounds, unactuated=unactuated)
+    common = _ValidateArgs(profile=profile, current_q=current_q, start_tolerance=start_tolerance, mechanism=mech, bounds=bounds, unactuated=unactuated)
     # Under 'reject' the joints' own limits are reported before the motors'; under
     # 'time_scale' rates are checked only once the slow-down is applied.
-    validate_trajectory(traj, check_rates=policy == "reject", **common)  # type: ignore[arg-type]
+    validate_trajectory(traj, check_rates=policy == "reject", **common)
     t, pos, vel, acc = as_arrays(traj, profile=profile)
     run = JointTrajectoryData(profile.joint_names, t, pos, vel, acc)
     tracks = to_actuator_tracks(run, profile=profile, mechanism=mech)
@@ -292,7 +303,7 @@ def plan_pulses(
         tracks = to_actuator_tracks(run, profile=profile, mechanism=mech)
     else:
         factor = 1.0
-    validate_trajectory(run, check_rates=True, **common)  # type: ignore[arg-type]
+    validate_trajectory(run, check_rates=True, **common)
     _raise_rate(tracks, profile)
     schedules: dict[str, StepSchedule] = {}
     widths: dict[str, float] = {}

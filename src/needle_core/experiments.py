@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import NamedTuple
+from typing import NamedTuple, TypedDict
 
 import numpy as np
 from numpy.typing import NDArray
@@ -33,7 +33,19 @@ from .profiles import RigProfile, load_profile
 __all__ = ["SwimWaveResult", "TargetResult", "swim_wave", "targets", "THESIS_SWIM", "THESIS_TARGETS"]
 
 THESIS_SWIM = {"clockwise": (2.9e-3, 63.0), "counter-clockwise": (2.4e-3, 171.0)}
-THESIS_TARGETS = (
+
+
+class ThesisTarget(TypedDict):
+    """One of the thesis's Ch 6.2.2 targets (distance m, angle deg, error m)."""
+
+    name: str
+    distance_m: float
+    angle_deg: float
+    rotation: str
+    mean_error_m: float
+
+
+THESIS_TARGETS: tuple[ThesisTarget, ...] = (
     {"name": "target 1", "distance_m": 2.0e-3, "angle_deg": 143.0, "rotation": "counter-clockwise", "mean_error_m": 4.9e-3},
     {"name": "target 2", "distance_m": 1.7e-3, "angle_deg": 49.0, "rotation": "clockwise", "mean_error_m": 1.8e-3},
 )

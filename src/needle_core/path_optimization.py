@@ -115,8 +115,7 @@ def _residual_and_jac(p: PathProblem, v: F64) -> tuple[float, F64]:
     c1, c2, k = (float(t) for t in v)
     e1, e2, eta, tau = p.kelvin
     x = p.depth_m
-    kw = dict(ei_nm2=p.ei_nm2, e1=e1, e2=e2, eta=eta, tau_s=tau, literal=p.literal)
-    r = float(eq_4_5_residual(c1=c1, c2=c2, k=k, x_m=x, **kw))  # type: ignore[arg-type]
+    r = float(eq_4_5_residual(c1=c1, c2=c2, k=k, x_m=x, ei_nm2=p.ei_nm2, e1=e1, e2=e2, eta=eta, tau_s=tau, literal=p.literal))
     s, c = math.sin(k * x), math.cos(k * x)
     amp, damp = c1 * x + c2 * x * x, c1 + 2.0 * c2 * x
     y = amp * s

@@ -198,7 +198,7 @@ def _monotonic_pieces(track: ActuatorTrack, co: NDArray[np.float64]) -> tuple[ND
     ok = valid[:, 1:]
     seg = np.broadcast_to(np.arange(n)[:, None], ua.shape)[ok]
     ua, ub = ua[ok], ub[ok]
-    c = co[seg]
+    c: NDArray[np.float64] = co[seg]
 
     def poly(u: NDArray[np.float64]) -> NDArray[np.float64]:
         return c[:, 0] + u * (c[:, 1] + u * (c[:, 2] + u * c[:, 3]))
@@ -373,7 +373,9 @@ def solve_step_times_scalar(track: ActuatorTrack, *, start_position_steps: int |
     start = state
     times: list[float] = []
     dirs: list[int] = []
-    t, p, v = track.t_s.tolist(), track.pos_steps.tolist(), track.vel_steps_per_s.tolist()
+    t: list[float] = track.t_s.tolist()
+    p: list[float] = track.pos_steps.tolist()
+    v: list[float] = track.vel_steps_per_s.tolist()
     for i in range(len(t) - 1):
         h = t[i + 1] - t[i]
         slope = (p[i + 1] - p[i]) / h

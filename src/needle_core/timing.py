@@ -71,7 +71,9 @@ class TimingViolation(NamedTuple):
     """
 
     kind: ViolationKind
-    index: int
+    # The field deliberately shadows tuple.index (the public name used by callers);
+    # mypy cannot express a NamedTuple field overriding a tuple method.
+    index: int  # type: ignore[assignment]
     time_s: float
     value_s: float
     limit_s: float
@@ -155,13 +157,16 @@ def check_steps(
     masks = (gap < spacing_limit, change & (half < rules.dir_hold_s), change & (half < rules.dir_setup_s))
     values = (gap, half, half)
     limits = (spacing_limit, rules.dir_hold_s, rules.dir_setup_s)
-    idx_parts, code_parts, val_parts, lim_parts = [], [], [], []
+    idx_parts: list[NDArray[np.intp]] = []
+    code_parts: list[NDArray[np.intp]] = []
+    val_parts: list[NDArray[np.float64]] = []
+    lim_parts: list[NDArray[np.float64]] = []
     for code, (mask, val, lim) in enumerate(zip(masks, values, limits)):
-        i = np.flatnonzero(mask)
-        idx_parts.append(i + 1)
-        code_parts.append(np.full(i.size, code))
-        val_parts.append(val[i])
-        lim_parts.append(np.full(i.size, lim))
+        hits = np.flatnonzero(mask)
+        idx_parts.append(hits + 1)
+        code_parts.append(np.full(hits.size, code))
+        val_parts.append(val[hits])
+        lim_parts.append(np.full(hits.size, lim))
     if initial_direction in (1, -1) and d[0] != initial_direction and dir_set_time_s is not None:
         setup = float(t[0] - dir_set_time_s)
         if setup < rules.dir_setup_s:
