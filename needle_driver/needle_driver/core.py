@@ -35,6 +35,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from needle_core.actuation import JointTrajectoryData, PulseChunk, TrajectoryBounds, chunk_schedule, plan_pulses
+from needle_core.actuation_validate import as_arrays
 from needle_core.errors import NeedleError
 from needle_core.mechanism import BarMechanism
 from needle_core.profiles import RigProfile, load_profile
@@ -202,6 +203,7 @@ class DriverCore:
         if self._running and traj.velocities is not None and np.any(np.asarray(traj.velocities)[0] != 0.0):
             return self._splice(traj, now_s=now_s, start_s=start_s)
         current = self.commanded_q()
+        traj = self._snap_start(traj, current, at_rest=True)
         policy = self.config.limit_policy
         try:
             # plan_pulses runs validate_trajectory (shape, limits, mechanism, start) before and after scaling.
@@ -225,7 +227,11 @@ class DriverCore:
         guard = max(self.config.pulse_width_s + r.dir_hold_s + r.dir_setup_s + r.min_step_spacing_s
                     for r in self._rules.values())
         last_sent = max(b.last_sent_step_s for b in self._books.values())
-        t0 = max(now_s + self.config.lead_s, last_sent + guard, start_s if start_s is not None else -math.inf)
+        # A stamped trajectory starts exactly at its stamp (the planner's clock and
+        # ours then agree on where the rig is at any later splice), provided the
+        # first chunk can still reach the backend; an unstamped one after lead_s.
+        earliest = now_s + (ABORT_MARGIN_S if start_s is not None else self.config.lead_s)
+        t0 = max(earliest, last_sent + guard, start_s if start_s is not None else -math.inf)
         self._trajectory_id += 1
         self._t0_s = t0
         for motor, sched in schedules.items():
@@ -242,6 +248,48 @@ class DriverCore:
         if self._time_scale != 1.0:
             msg += f"; time-scaled by {self._time_scale:.3f} to respect the motor limits"
         return SubmitResult(True, msg, self._trajectory_id, self._time_scale)
+
+    def _snap_start(self, traj: JointTrajectoryData, q_now: NDArray[np.float64], *,
+                    at_rest: bool) -> JointTrajectoryData:
+        """The trajectory started exactly where the motors are.
+
+        A first point within ``start_tolerance`` of the commanded position (and,
+        from rest, moving slower than 1 % of each joint's speed limit) is moved
+        onto it, so the step counts join without a jump; anything further off is
+        left for validation to reject with its reason.
+        """
+        try:
+            t, pos, vel, acc = as_arrays(traj, profile=self.profile)
+        except NeedleError:
+            return traj  # validation reports the structural problem
+        tol = self.config.start_tolerance if self.config.start_tolerance is not None else 1e-3
+        if float(np.max(np.abs(pos[0] - q_now))) > tol:
+            return traj
+        pos = pos.copy()
+        vel = vel.copy()
+        pos[0] = q_now
+        if at_rest:
+            vmax = self.profile.limits.as_arrays()[2]
+            if np.all(np.abs(vel[0]) <= 0.01 * vmax):
+                vel[0] = 0.0
+        return JointTrajectoryData(self.profile.joint_names, t, pos, vel, acc)
+
+    def _late_join(self, traj: JointTrajectoryData, *, start_s: float, at_s: float) -> JointTrajectoryData:
+        """The part of a stamped trajectory from ``at_s`` on (its stamp already passed)."""
+        from needle_core.trajectory import HermiteTrajectory
+
+        t, pos, vel, _ = as_arrays(traj, profile=self.profile)
+        tau = at_s - start_s
+        if tau <= 0.0:
+            return traj
+        if tau >= t[-1] - 1e-3:
+            raise NeedleError(f"splice: the trajectory stamped {start_s:.3f} s ends before it can join at {at_s:.3f} s")
+        herm = HermiteTrajectory(t, pos, vel)
+        first = herm.sample(np.array([tau]))
+        keep = t > tau + 1e-3
+        t_new = np.concatenate(([0.0], t[keep] - tau))
+        return JointTrajectoryData(self.profile.joint_names, t_new, np.vstack((first.q, pos[keep])),
+                                   np.vstack((first.qd, vel[keep])), None)
 
     def _q_of_steps(self, steps: Mapping[str, int]) -> NDArray[np.float64]:
         st = steps["stage"] * self.profile.stage.units_per_step
@@ -265,10 +313,15 @@ class DriverCore:
         if start_s is None:
             return self._reject("rejected: a trajectory that starts moving replaces the running one and needs "
                                 "header.stamp (the splice time); got none")
-        if start_s < now_s + ABORT_MARGIN_S:
-            return self._reject(f"rejected: splice time {start_s:.3f} s is {1e3 * (start_s - now_s):.1f} ms from now, "
-                                f"less than the {1e3 * ABORT_MARGIN_S:.0f} ms the cut needs")
         at = float(start_s)
+        if at < now_s + ABORT_MARGIN_S:
+            # Late (a busy machine): join the replacement where it is at the
+            # earliest cut we can still make, as the planner's splice rule says.
+            at = now_s + ABORT_MARGIN_S
+            try:
+                traj = self._late_join(traj, start_s=float(start_s), at_s=at)
+            except NeedleError as exc:
+                return self._reject(f"rejected: {exc}")
         prefix: dict[str, tuple[list[float], list[int]]] = {}
         at_steps: dict[str, int] = {}
         kept_sent: dict[str, int] = {}
@@ -285,6 +338,7 @@ class DriverCore:
             kept_sent[motor] = b.sent_position - dropped
             prefix[motor] = (times, dirs)
             at_steps[motor] = kept_sent[motor] + sum(dirs)
+        traj = self._snap_start(traj, self._q_of_steps(at_steps), at_rest=False)
         bounds = TrajectoryBounds(moving_start=True)
         try:
             plan = plan_pulses(traj, profile=self.profile, mechanism=self.mechanism, policy="reject",

@@ -48,7 +48,7 @@ PARAMETERS: dict[str, tuple[Any, str, Any]] = {
     "stale_pose_timeout_s": (0.5, "closed loop: a tip pose older than this holds the rig (s)", (0.02, 10.0)),
     "max_hold_s": (2.0, "closed loop: holding longer than this aborts (s)", (0.1, 60.0)),
     "splice_lead_s": (0.1, "a new trajectory starts this long after it is computed (s)", (0.0, 1.0)),
-    "liveliness_lease_s": (0.02, "DDS liveliness lease offered on /needle/joint_trajectory, so the driver's "
+    "liveliness_lease_s": (0.05, "DDS liveliness lease offered on /needle/joint_trajectory, so the driver's "
                            "watchdog sees this node die within its source_lease_s (s)", (0.005, 10.0)),
     "settle_timeout_s": (3.0, "time after the planned end to reach the tolerance (s)", (0.1, 60.0)),
     "consumer_timeout_s": (3.0, "a goal waits this long for the trajectory subscribers (s)", (0.0, 60.0)),
@@ -115,7 +115,7 @@ class PlannerNode(Node):
     ----------
     profile (str, prototype), insertion_speed_mps (0.003), control_rate_hz (20),
     replan_period_s (0.2), goal_tolerance_m (5e-4), stale_pose_timeout_s (0.5),
-    max_hold_s (2.0), splice_lead_s (0.1), liveliness_lease_s (0.02), settle_timeout_s (3.0), consumer_timeout_s (3.0),
+    max_hold_s (2.0), splice_lead_s (0.1), liveliness_lease_s (0.05), settle_timeout_s (3.0), consumer_timeout_s (3.0),
     min_trajectory_subscribers (1),
     mode (open_loop | closed_loop), default_strategy (cubic | spline | wave | min_energy).
     Ranges in ``PARAMETERS``; a rejected set names the parameter and the limit.

@@ -72,7 +72,7 @@ def graph_spec(
     thrust_model: str | None = None,
     noise_sigma_m: float | None = None,
     seed: int | None = None,
-    source_lease_s: float = 0.03,
+    source_lease_s: float = 0.15,
 ) -> list[NodeSpec]:
     """The rig's nodes in start order. With ``backend='sim'`` the simulated
     hardware and the tissue simulation are included."""
@@ -101,7 +101,7 @@ def graph_spec(
         if seed is not None:
             ts["seed"] = seed
         specs.append(NodeSpec("tissue_sim", "needle_sim", "tissue_sim", ts, ("topic:/needle/tip_pose",)))
-    # The driver watches the planner's liveliness lease (the planner offers 20 ms),
+    # The driver watches the planner's liveliness lease (the planner offers 50 ms),
     # so a killed planner stops the pulses within source_lease_s + the abort margin.
     specs.append(
         NodeSpec(

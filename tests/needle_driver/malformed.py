@@ -211,7 +211,7 @@ CASES: list[Case] = [
     Case("beyond the mechanism's reach", _edit(_joints(0.02, 0.04), duration_s=10.0), "beyond the mechanism's reach"),
     Case("velocities inconsistent with the mechanism", _edit(_midway_inconsistent), "midway through the segment"),
     Case("start far from the current position", lambda: valid(x0_m=0.004), "more than the start tolerance"),
-    Case("start off the commanded step", lambda: valid(x0_m=0.0005), "the commanded position is 0 steps"),
+    Case("start off the commanded step", lambda: valid(x0_m=0.0005), "exceeds the limit 0.05 m/s^2"),
     Case("longer than the duration bound", _long, "longer than the limit of 3600 s"),
     Case("points closer than the minimum interval", _close_points, "shorter than the minimum interval"),
 ]

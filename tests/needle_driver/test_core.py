@@ -202,9 +202,11 @@ def test_start_off_the_commanded_position_is_rejected():
     core, _ = make()
     r = core.submit(traj(x0_m=0.004), now_s=0.0)
     assert not r.accepted and "start tolerance" in r.message
-    # Within the start tolerance but not on the commanded step: the motor would have to jump.
+    # Within the start tolerance the first point is moved onto the commanded
+    # position (the motors never jump) and the result validated as a whole: a
+    # 0.5 mm offset then needs more than the stage's acceleration limit.
     r = core.submit(traj(x0_m=0.0005), now_s=0.0)
-    assert not r.accepted and "commanded position is 0 steps" in r.message
+    assert not r.accepted and "acceleration" in r.message and "exceeds the limit" in r.message
 
 
 def test_soft_limits_from_the_joint_limits():
@@ -324,5 +326,16 @@ def test_splice_is_refused_too_close_to_now_or_without_a_stamp():
                               np.vstack((qd0, [0.0, 0.0, 0.0])))
     r = core.submit(new, now_s=0.5)
     assert not r.accepted and "header.stamp" in r.message
-    r = core.submit(new, now_s=0.5, start_s=0.505)
-    assert not r.accepted and "ms from now" in r.message
+    # a stamp already passed joins the replacement where it is at the earliest cut
+    r = core.submit(new, now_s=0.5, start_s=0.49)
+    assert r.accepted, r.message
+    assert sink.aborts[-1][1] == pytest.approx(0.5 + ABORT_MARGIN_S)
+
+
+def test_a_start_within_tolerance_is_snapped_to_the_commanded_position():
+    core, sink = make()
+    names, t, pos, vel = insertion(depth_m=0.005, duration_s=2.0, x0_m=2.5e-5)  # 2.5 steps off
+    r = core.submit(JointTrajectoryData(names, t, pos, vel), now_s=0.0)
+    assert r.accepted, r.message
+    run(core, sink, 0.0, 2.5)
+    assert core.positions_steps()["stage"] == 502  # ends where the trajectory ends: 5.025 mm, rounded
