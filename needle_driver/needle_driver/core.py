@@ -34,7 +34,14 @@ from typing import Mapping
 import numpy as np
 from numpy.typing import NDArray
 
-from needle_core.actuation import JointTrajectoryData, PulseChunk, TrajectoryBounds, chunk_schedule, plan_pulses
+from needle_core.actuation import (
+    JointTrajectoryData,
+    PulseChunk,
+    TrajectoryBounds,
+    chunk_schedule,
+    plan_pulses,
+    to_actuator_tracks,
+)
 from needle_core.actuation_validate import as_arrays
 from needle_core.errors import NeedleError
 from needle_core.mechanism import BarMechanism
@@ -274,6 +281,43 @@ class DriverCore:
                 vel[0] = 0.0
         return JointTrajectoryData(self.profile.joint_names, t, pos, vel, acc)
 
+    def _shift_to_counts(self, traj: JointTrajectoryData, counts: Mapping[str, int]) -> tuple[JointTrajectoryData, str]:
+        """The replacement moved, in actuator space, by the whole steps that put its
+        start within half a step of the motors' counts at the cut.
+
+        The planner and this driver sample the running trajectory on two clocks,
+        so on a busy machine the replacement can start a few steps from where the
+        motors are at the cut; the closed loop removes the offset with its next
+        correction. An offset beyond ``start_tolerance`` is left for validation
+        to reject. Returns the trajectory and a note of the shift ('' if none).
+        """
+        try:
+            tracks = to_actuator_tracks(traj, profile=self.profile, mechanism=self.mechanism)
+            t, pos, vel, acc = as_arrays(traj, profile=self.profile)
+        except NeedleError:
+            return traj, ""
+        pos = pos.copy()
+        vel = vel.copy()
+        notes = []
+        for motor, track in tracks.items():
+            off = float(counts[motor]) - float(track.pos_steps[0])
+            if abs(off) <= 0.5:
+                continue
+            shift = float(round(off))
+            notes.append(f"{motor} {shift:+.0f} steps")
+            if motor == "stage":
+                pos[:, 0] += shift * self.profile.stage.units_per_step
+            else:
+                assert self.mechanism is not None
+                unit = self.profile.swim.units_per_step
+                phi = track.pos_steps * unit + shift * unit
+                phid = track.vel_steps_per_s * unit
+                pos[:, 1:] = self.mechanism.joint_angles_array(phi)
+                vel[:, 1:] = self.mechanism.joint_angles_derivative_array(phi) * phid[:, None]
+        if not notes:
+            return traj, ""
+        return JointTrajectoryData(self.profile.joint_names, t, pos, vel, acc), "shifted " + ", ".join(notes)
+
     def _late_join(self, traj: JointTrajectoryData, *, start_s: float, at_s: float) -> JointTrajectoryData:
         """The part of a stamped trajectory from ``at_s`` on (its stamp already passed)."""
         from needle_core.trajectory import HermiteTrajectory
@@ -338,7 +382,11 @@ class DriverCore:
             kept_sent[motor] = b.sent_position - dropped
             prefix[motor] = (times, dirs)
             at_steps[motor] = kept_sent[motor] + sum(dirs)
-        traj = self._snap_start(traj, self._q_of_steps(at_steps), at_rest=False)
+        traj, shift_note = self._shift_to_counts(traj, at_steps)
+        # No snapping here: the replacement's first point is the running
+        # trajectory's state at the cut, so it lies within half a step of the
+        # count there, and moving it by that half step over a short first
+        # segment would make an acceleration spike.
         bounds = TrajectoryBounds(moving_start=True)
         try:
             plan = plan_pulses(traj, profile=self.profile, mechanism=self.mechanism, policy="reject",
@@ -390,7 +438,8 @@ class DriverCore:
         self._accepted += 1
         self._time_scale = 1.0
         return SubmitResult(True, f"accepted trajectory {self._trajectory_id}: spliced at t = {at:.3f} s "
-                                  f"({len(joined['stage'].times_s)} stage and {len(joined['swim'].times_s)} swim steps)",
+                                  f"({len(joined['stage'].times_s)} stage and {len(joined['swim'].times_s)} swim steps"
+                                  f"{'; ' + shift_note if shift_note else ''})",
                             self._trajectory_id, 1.0)
 
     def _hold(self, motor: str) -> "StepSchedule":

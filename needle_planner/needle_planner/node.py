@@ -122,7 +122,7 @@ class PlannerNode(Node):
 
     Subscriptions
     -------------
-    /needle/joint_states (sensor_msgs/JointState), /needle/tip_pose
+    /needle/motor_states (sensor_msgs/JointState: the driver's commanded steps, which goals are planned from), /needle/joint_states (sensor_msgs/JointState), /needle/tip_pose
     (geometry_msgs/PoseStamped), /diagnostics (diagnostic_msgs/DiagnosticArray:
     status 'driver', key 'estop_latched').
 
@@ -159,6 +159,7 @@ class PlannerNode(Node):
         self._lock = threading.Lock()
         self._active: Any = None
         self._q: np.ndarray | None = None
+        self._motor_steps: tuple[float, float] | None = None
         self._q_ns: int | None = None
         self._tip: np.ndarray | None = None
         self._tip_ns: int | None = None
@@ -167,6 +168,8 @@ class PlannerNode(Node):
 
         reentrant = ReentrantCallbackGroup()
         inputs = MutuallyExclusiveCallbackGroup()
+        self.create_subscription(JointState, "/needle/motor_states", self._on_motor_states, qos_profile_sensor_data,
+                                 callback_group=inputs)
         self.create_subscription(JointState, "/needle/joint_states", self._on_joint_state, qos_profile_sensor_data,
                                  callback_group=inputs)
         self.create_subscription(PoseStamped, "/needle/tip_pose", self._on_tip_pose, qos_profile_sensor_data,
@@ -235,6 +238,31 @@ class PlannerNode(Node):
         latched = cv.estop_latched(msg)
         if latched is not None:
             self._estop = latched
+
+    def _on_motor_states(self, msg: JointState) -> None:
+        counts = dict(zip(msg.name, msg.position))
+        if "stage" in counts and "swim" in counts and all(np.isfinite([counts["stage"], counts["swim"]])):
+            with self._lock:
+                self._motor_steps = (float(counts["stage"]), float(counts["swim"]))
+
+    def _start_observation(self, epoch_ns: int, planner: Any) -> Observation:
+        """The observation a goal is planned from: the driver's commanded motor
+        positions where known. The joint states carry the mechanism's backlash,
+        which no motor angle reproduces, and the driver checks a new trajectory's
+        start against what it commanded."""
+        obs = self._observe(epoch_ns)
+        with self._lock:
+            steps = self._motor_steps
+        prof = planner.profile
+        if steps is None or obs.q is None:
+            return obs
+        q = obs.q.copy()
+        q[0] = steps[0] * prof.stage.units_per_step
+        if prof.coupled:
+            from needle_core.mechanism import BarMechanism
+
+            q[1:] = BarMechanism.from_profile(prof).joint_angles(steps[1] * prof.swim.units_per_step)
+        return obs._replace(q=q)
 
     def _observe(self, epoch_ns: int) -> Observation:
         now = self._now_ns()
@@ -366,7 +394,7 @@ class PlannerNode(Node):
                                    duration_s=goal.duration, strategy="", config=cfg)
         epoch = self._now_ns()
         period = 1.0 / v["control_rate_hz"]
-        out = ctrl.start(self._observe(epoch))
+        out = ctrl.start(self._start_observation(epoch, planner))
         self._publish(out, epoch)
         self._feedback(goal_handle, out)
         next_t = (self._now_ns() - epoch) * 1e-9

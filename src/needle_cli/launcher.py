@@ -72,7 +72,7 @@ def graph_spec(
     thrust_model: str | None = None,
     noise_sigma_m: float | None = None,
     seed: int | None = None,
-    source_lease_s: float = 0.15,
+    source_lease_s: float = 0.5,
 ) -> list[NodeSpec]:
     """The rig's nodes in start order. With ``backend='sim'`` the simulated
     hardware and the tissue simulation are included."""
@@ -117,7 +117,9 @@ def graph_spec(
             "planner",
             "needle_planner",
             "planner",
-            {"profile": profile},
+            # A goal waits until its trajectory has every consumer: the driver,
+            # and the recorder when recording (a message before a match is lost).
+            {"profile": profile, "min_trajectory_subscribers": 2 if record else 1},
             ("service:/needle/plan", "action:/needle/insert"),
         )
     )

@@ -327,7 +327,8 @@ def test_splice_is_refused_too_close_to_now_or_without_a_stamp():
     r = core.submit(new, now_s=0.5)
     assert not r.accepted and "header.stamp" in r.message
     # a stamp already passed joins the replacement where it is at the earliest cut
-    r = core.submit(new, now_s=0.5, start_s=0.49)
+    # (new starts from the old state at local 0.4 s, i.e. at 0.5 s on the clock)
+    r = core.submit(new, now_s=0.5, start_s=0.5)
     assert r.accepted, r.message
     assert sink.aborts[-1][1] == pytest.approx(0.5 + ABORT_MARGIN_S)
 
@@ -339,3 +340,25 @@ def test_a_start_within_tolerance_is_snapped_to_the_commanded_position():
     assert r.accepted, r.message
     run(core, sink, 0.0, 2.5)
     assert core.positions_steps()["stage"] == 502  # ends where the trajectory ends: 5.025 mm, rounded
+
+
+def test_a_splice_a_few_steps_off_is_shifted_onto_the_counts():
+    # Two clocks sample the running trajectory: a replacement starting 2.3 steps
+    # ahead of the motors is moved back by 2 whole steps, not refused.
+    core, sink = make()
+    names, t, pos, vel = insertion(depth_m=0.005, duration_s=2.0)
+    assert core.submit(JointTrajectoryData(names, t, pos, vel), now_s=0.0).accepted
+    run(core, sink, 0.0, 0.5)
+    q0, qd0 = _old_state(names, t, pos, vel, 0.9)
+    q0 = q0.copy()
+    q0[0] += 2.3e-5
+    new = JointTrajectoryData(names, np.array([0.0, 1.5]), np.vstack((q0, [0.006, 0.0, 0.0])),
+                              np.vstack((qd0, [0.0, 0.0, 0.0])))
+    r = core.submit(new, now_s=0.5, start_s=1.0)
+    assert r.accepted, r.message
+    import re
+
+    shift = int(re.search(r"shifted stage ([+-]\d+) steps", r.message).group(1))
+    assert shift in (-2, -3)  # 2.3 steps plus the old track's own offset from its count (< 0.5)
+    run(core, sink, 0.5, 3.0)
+    assert core.positions_steps()["stage"] == 600 + shift  # the 6 mm end moved by the same whole steps
