@@ -17,17 +17,21 @@ setup:
 demo: setup
 	@$(NEEDLE) demo
 
+# The reliability suite (faults, live fuzzing, soak) is `make soak`: see
+# docs/reliability.md for what each test proves and its last result.
+RELIABILITY := tests/faults tests/fuzz tests/soak
+
 test: setup
-	@$(PY) -m pytest -q tests
+	@$(PY) -m pytest -q tests $(foreach d,$(RELIABILITY),--ignore=$(d))
 
 test-unit: setup
-	@$(PY) -m pytest -q tests --ignore=tests/integration --ignore=tests/faults
+	@$(PY) -m pytest -q tests --ignore=tests/integration $(foreach d,$(RELIABILITY),--ignore=$(d))
 
 bench: setup
 	@$(PY) bench/run_all.py
 
 soak: setup
-	@$(PY) -m pytest -q tests/soak
+	@$(PY) -m pytest -q $(RELIABILITY)
 
 fixtures: setup
 	@$(PY) tools/make_fixtures.py

@@ -1,0 +1,267 @@
+"""Whole-graph benchmark: closed-loop latency across processes, the real-time
+factor on sim time, and each node's CPU share and resident memory.
+
+``run() -> dict`` brings the rig's graph up (the lead's Launcher, a private
+ROS domain) and measures, in one run:
+
+floor
+    The raw rclpy round trip of the same shape as the closed loop: this
+    process publishes a PoseStamped, an echo process (this file run with
+    ``--echo``) answers with a JointTrajectory of 3 joints, received here.
+    Two hops, like tissue_sim -> planner -> driver.
+closed loop
+    During a closed-loop insertion with the planner at its fastest settings
+    (``control_rate_hz`` 200, ``replan_period_s`` at its lower limit) and
+    tissue_sim publishing at 500 Hz: for every correction trajectory received
+    here (a subscriber beside the driver's, on the same host), the latency
+    from the tip pose it was computed from (the newest tip pose published
+    before the planner's decision instant ``header.stamp - splice_lead_s``)
+    to its arrival: ``e2e`` = arrival - tip-pose stamp; ``decision`` =
+    arrival - decision instant. p50/p99 (ms), the ratio of e2e p50 to the
+    floor's p50, and the correction rate sustained vs the one configured.
+real-time factor
+    The graph on ``use_sim_time`` driven by tests/faults/peers/sim_clock.py:
+    one open-loop insertion at clock speed 1 and one at speed 2 (sim s per
+    wall s); RTF = sim duration / wall duration, and whether it succeeded.
+cpu / rss
+    psutil per node over the closed-loop insertion: CPU time / wall time
+    (share of one core) and resident memory (MB).
+
+Reach asked for: a closed loop of at least 200 Hz with p99 under 10 ms;
+``reach`` says whether it is met and, if not, why.
+
+    .venv/bin/python bench/bench_graph.py        # prints the figures as JSON
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import sys
+import threading
+import time
+from pathlib import Path
+from typing import Any
+
+HERE = Path(__file__).resolve().parent
+ROOT = HERE.parent
+for p in (ROOT / "tests", ROOT / "tests" / "faults", ROOT / "src"):
+    if str(p) not in sys.path:
+        sys.path.insert(0, str(p))
+
+N_FLOOR = 1000
+TARGET = (0.235, 0.002)
+
+
+def _pct(values: list[float], q: float) -> float:
+    if not values:
+        return math.nan
+    s = sorted(values)
+    k = min(len(s) - 1, max(0, int(math.ceil(q / 100.0 * len(s))) - 1))
+    return s[k]
+
+
+# ----------------------------------------------------------------------------- echo peer
+def _echo_main() -> int:
+    import rclpy
+    from geometry_msgs.msg import PoseStamped
+    from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+    from rclpy.node import Node
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+    from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+
+    rclpy.init()
+    node = Node("bench_echo")
+    qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+    pub = node.create_publisher(JointTrajectory, "/bench/traj", qos)
+
+    def echo(msg: PoseStamped) -> None:
+        out = JointTrajectory(header=msg.header, joint_names=["insertion", "theta2", "theta3"])
+        p = msg.pose.position
+        out.points = [JointTrajectoryPoint(positions=[p.x, p.y, 0.0], velocities=[0.0, 0.0, 0.0]) for _ in range(4)]
+        pub.publish(out)
+
+    node.create_subscription(PoseStamped, "/bench/pose", echo, qos)
+    ex = SingleThreadedExecutor()
+    ex.add_node(node)
+    try:
+        ex.spin()
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    return 0
+
+
+def _floor(graph: Any) -> dict[str, float]:
+    """Round trip pose -> echo process -> trajectory, N_FLOOR times, one at a time."""
+    from geometry_msgs.msg import PoseStamped
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+    from rosutil import NodeProcess, wait_for
+    from trajectory_msgs.msg import JointTrajectory
+
+    proc = NodeProcess(name="bench_echo", argv=[sys.executable, str(Path(__file__).resolve()), "--echo"],
+                       env=graph.env, log_path=graph.tmp_dir / "bench_echo.log")
+    graph.procs.append(proc.start())
+    qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+    got = threading.Event()
+    arrivals: dict[int, float] = {}
+
+    def back(msg: JointTrajectory) -> None:
+        arrivals[msg.header.stamp.nanosec] = time.perf_counter()
+        got.set()
+
+    graph.node.create_subscription(JointTrajectory, "/bench/traj", back, qos)
+    pub = graph.node.create_publisher(PoseStamped, "/bench/pose", qos)
+    wait_for(lambda: pub.get_subscription_count() > 0, timeout_s=20.0, what="the echo peer")
+
+    def ping(k: int) -> float:
+        got.clear()
+        msg = PoseStamped()
+        msg.header.stamp.nanosec = k
+        t = time.perf_counter()
+        pub.publish(msg)
+        got.wait(1.0)
+        return arrivals.get(k, math.nan) - t
+
+    # warm-up until the path answers (discovery of the way back)
+    wait_for(lambda: not math.isnan(ping(0)), timeout_s=20.0, what="an echo", interval_s=0.05)
+    rtt = [ping(k) for k in range(1, N_FLOOR + 1)]
+    rtt = [r for r in rtt if not math.isnan(r)]
+    proc.stop()
+    return {"p50_ms": 1000 * _pct(rtt, 50), "p99_ms": 1000 * _pct(rtt, 99), "n": len(rtt)}
+
+
+# ----------------------------------------------------------------------------- closed loop
+def _closed_loop(rig: Any) -> dict[str, Any]:
+    import psutil
+    from rig_harness import node_param, stamp_s
+
+    splice_lead_s = float(node_param(rig, "planner", "splice_lead_s", 0.05))
+    replan_s = float(node_param(rig, "planner", "replan_period_s", 0.2))
+    control_hz = float(node_param(rig, "planner", "control_rate_hz", 20.0))
+    procs = {n.spec.name: psutil.Process(n.proc.pid) for n in rig.launcher.nodes}
+    cpu0 = {n: p.cpu_times() for n, p in procs.items()}
+    t0 = time.time()
+    run = rig.insert(TARGET, duration_s=4.0, closed_loop=True)
+    res = run.wait(timeout_s=30.0)
+    wall = time.time() - t0
+    cpu = {n: (sum(p.cpu_times()[:2]) - sum(cpu0[n][:2])) / wall for n, p in procs.items()}
+    rss = rig.rss()
+
+    poses = rig.taps["/needle/tip_pose"].since(t0)
+    trajs = rig.taps["/needle/joint_trajectory"].since(t0)[1:]  # the first is the plan, not a correction
+    pose_t = [(t, stamp_s(m.header.stamp)) for t, m in poses]
+    e2e, decision = [], []
+    j = 0
+    for t_arr, m in trajs:
+        t_dec = stamp_s(m.header.stamp) - splice_lead_s
+        while j + 1 < len(pose_t) and pose_t[j + 1][0] <= t_dec:
+            j += 1
+        if pose_t and pose_t[j][0] <= t_dec:
+            e2e.append(t_arr - pose_t[j][1])
+            decision.append(t_arr - t_dec)
+    span = (trajs[-1][0] - trajs[0][0]) if len(trajs) > 1 else math.nan
+    fb = [t for t, _ in run.feedback]
+    fb_span = fb[-1] - fb[0] if len(fb) > 1 else math.nan
+    return {
+        "insert_success": bool(res.success),
+        "insert_message": str(res.message),
+        "configured_replan_hz": 1.0 / replan_s,
+        "configured_control_hz": control_hz,
+        "corrections": len(trajs),
+        "correction_rate_hz": (len(trajs) - 1) / span if span and span > 0 else math.nan,
+        "feedback_rate_hz": (len(fb) - 1) / fb_span if fb_span and fb_span > 0 else math.nan,
+        "tip_pose_rate_hz": len(poses) / wall,
+        "e2e_p50_ms": 1000 * _pct(e2e, 50),
+        "e2e_p99_ms": 1000 * _pct(e2e, 99),
+        "decision_p50_ms": 1000 * _pct(decision, 50),
+        "decision_p99_ms": 1000 * _pct(decision, 99),
+        "cpu_share": {n: round(v, 3) for n, v in cpu.items()},
+        "rss_mb": {n: round(v, 1) for n, v in rss.items()},
+        "insertion_wall_s": wall,
+    }
+
+
+# ----------------------------------------------------------------------------- real-time factor
+def _rtf(graph: Any) -> dict[str, Any]:
+    from needle_cli.launcher import graph_spec
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+    from rig_harness import Rig, Tap, peer_spec, wait_for, with_params
+    from std_msgs.msg import String
+
+    specs = [peer_spec("fault_sim_clock", "sim_clock.py", "--start", "1000", "--rate-hz", "1000")]
+    specs += [with_params(s, use_sim_time=True) for s in graph_spec(profile="prototype", backend="sim")]
+    rig = Rig(graph, specs=specs, log_dir=graph.tmp_dir / "rtf_logs")
+    events = Tap(rig.node, String, "/fault/clock_events", reliable=True)
+    cmd = rig.node.create_publisher(String, "/fault/clock_command", QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE))
+    out: dict[str, Any] = {}
+    try:
+        rig.start()
+        for speed in (1.0, 2.0):
+            n = events.count
+            wait_for(lambda: cmd.get_subscription_count() > 0, timeout_s=5.0, what="the clock peer")
+            cmd.publish(String(data=f"speed {speed}"))
+            wait_for(lambda: events.count > n, timeout_s=5.0, what="the clock speed change")
+            t0 = time.time()
+            run = rig.insert(TARGET, duration_s=3.0, closed_loop=False)
+            res = run.wait(timeout_s=40.0)
+            wall = time.time() - t0
+            out[f"speed_{speed:g}"] = {"rtf": float(res.duration) / wall if wall > 0 else math.nan,
+                                       "sim_s": float(res.duration), "wall_s": wall,
+                                       "success": bool(res.success), "message": str(res.message)}
+            try:
+                rig.retract()
+            except AssertionError as exc:  # reported as a figure: the next speed cannot start from zero
+                out["stopped"] = f"after speed {speed:g}: {exc}"
+                break
+    finally:
+        rig.close()
+    return out
+
+
+def run() -> dict[str, Any]:
+    import os
+
+    os.environ.setdefault("AMENT_PREFIX_PATH", str(ROOT / ".venv"))
+    import tempfile
+
+    from needle_cli.launcher import graph_spec
+    from rig_harness import Rig, with_params
+    from rosutil import RosGraph
+
+    figures: dict[str, Any] = {}
+    with tempfile.TemporaryDirectory(prefix="bench_graph_") as tmp:
+        with RosGraph(tmp_dir=Path(tmp)) as graph:
+            figures["floor_roundtrip"] = _floor(graph)
+            specs = []
+            for s in graph_spec(profile="prototype", backend="sim"):
+                if s.name == "planner":
+                    s = with_params(s, control_rate_hz=200.0, replan_period_s=0.02)
+                elif s.name == "tissue_sim":
+                    s = with_params(s, publish_rate_hz=500.0)
+                specs.append(s)
+            rig = Rig(graph, specs=specs, log_dir=Path(tmp) / "loop_logs")
+            try:
+                rig.start()
+                figures["closed_loop"] = _closed_loop(rig)
+            finally:
+                rig.close()
+        with RosGraph(tmp_dir=Path(tmp)) as graph2:
+            figures["sim_time"] = _rtf(graph2)
+    loop, floor = figures["closed_loop"], figures["floor_roundtrip"]
+    loop["e2e_p50_over_floor_p50"] = loop["e2e_p50_ms"] / floor["p50_ms"]
+    rate = loop["correction_rate_hz"]
+    met = (rate >= 200.0) and (loop["e2e_p99_ms"] < 10.0)
+    why = []
+    if not rate >= 200.0:
+        why.append(f"corrections at {rate:.1f} Hz (< 200 Hz); the planner's replan_period_s has a lower limit "
+                   f"of 0.02 s (50 Hz) and control_rate_hz an upper one of 200 Hz")
+    if not loop["e2e_p99_ms"] < 10.0:
+        why.append(f"e2e p99 {loop['e2e_p99_ms']:.2f} ms >= 10 ms")
+    figures["reach"] = {"closed_loop_200hz_p99_10ms": met, "why_not": "; ".join(why)}
+    return figures
+
+
+if __name__ == "__main__":
+    if "--echo" in sys.argv:
+        sys.exit(_echo_main())
+    print(json.dumps(run(), indent=2, default=str))
