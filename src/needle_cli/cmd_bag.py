@@ -46,7 +46,11 @@ def register(sub: "argparse._SubParsersAction[argparse.ArgumentParser]") -> None
     rep.add_argument("--rate", type=positive_float, default=1.0, help="pace relative to the recording (default 1)")
     rep.add_argument("--timeout", type=positive_float, default=20.0, metavar="S",
                      help="deadline for the node to come up and for each expected output (s)")
+    rep.add_argument("--clock-hz", type=positive_float, default=100.0,
+                     help="rate of the /clock synthesised from log times for a bag without /clock (Hz)")
     rep.add_argument("--executable", type=Path, default=None, help="start this file instead of the installed node")
+    rep.add_argument("--determinism", action="store_true",
+                     help="replay twice and also require the two replays to be identical bit for bit")
     rep.add_argument("--json", action="store_true")
     rep.set_defaults(func=_replay)
 
@@ -55,7 +59,8 @@ def register(sub: "argparse._SubParsersAction[argparse.ArgumentParser]") -> None
     rpt.add_argument("--out", type=Path, required=True, metavar="DIR")
     rpt.add_argument("--target", nargs=2, type=finite_float, default=None, metavar=("X", "Y"),
                      help="target tip position (m); default: the bag's needle.target, else the plan's end")
-    rpt.add_argument("--profile", default="thesis4", help="rig profile for the planned path's kinematics")
+    rpt.add_argument("--profile", default=None,
+                     help="rig profile for the planned path's kinematics (default: the one the bag's nodes ran with)")
     rpt.add_argument("--json", action="store_true")
     rpt.set_defaults(func=_report)
 
@@ -94,7 +99,7 @@ def _record(args: argparse.Namespace) -> int:
 
 def _replay(args: argparse.Namespace) -> int:
     from .bag.compare import format_comparisons, parse_tolerances
-    from .bag.replay import NODE_SPECS, ReplayError, replay
+    from .bag.replay import NODE_SPECS, ReplayError, compare_replays, replay
 
     if not (args.bag / "metadata.yaml").is_file():
         raise CliError(f"{args.bag}: not a bag (no metadata.yaml)")
@@ -104,14 +109,26 @@ def _replay(args: argparse.Namespace) -> int:
     except ValueError as exc:
         raise CliError(str(exc)) from None
     params: dict[str, Any] = {k: _param_value(v) for k, v in _kv(args.param, "--param").items()}
+    kwargs = dict(spec=spec, tolerances=tol, params=params, rate=args.rate, timeout_s=args.timeout,
+                  clock_hz=args.clock_hz, executable=args.executable)
     try:
-        result = replay(args.bag, spec=spec, tolerances=tol, params=params, rate=args.rate,
-                        timeout_s=args.timeout, executable=args.executable)
+        result = replay(args.bag, **kwargs)
+        second = replay(args.bag, **kwargs) if args.determinism else None
     except ReplayError as exc:
         sys.stderr.write(f"needle replay: {exc}\n")
         return 1
-    emit(result.as_dict(), as_json=args.json, text=result.summary() + "\n" + format_comparisons(result.comparisons))
-    return 0 if result.ok else 1
+    payload = result.as_dict()
+    text = result.summary() + "\n" + format_comparisons(result.comparisons)
+    ok = result.ok
+    if second is not None:
+        same = compare_replays(result, second)
+        ok = ok and all(c.ok for c in same)
+        payload["determinism"] = {"ok": all(c.ok for c in same),
+                                  "topics": {c.topic: {"identical": c.n_identical_bytes, "first": c.n_recorded,
+                                                       "second": c.n_replayed} for c in same}}
+        text += "\nreplay vs replay (bit for bit):\n" + format_comparisons(same)
+    emit(payload, as_json=args.json, text=text)
+    return 0 if ok else 1
 
 
 def _param_value(text: str) -> Any:
@@ -147,6 +164,8 @@ def _info(args: argparse.Namespace) -> int:
         table(("topic", "type", "rosbags", "mcap"), rows) if rows else "(no topics)",
         "readers agree (counts, bytes, decoded values)" if info.consistent else "READERS DISAGREE",
     ])
+    if info.mcap_undecodable:
+        text += "\nmcap-ros2-support cannot decode (counted and compared as bytes): " + ", ".join(info.mcap_undecodable)
     rec = d["recorder"]
     if rec:
         text += f"\nrecorder: {rec['received']} received, {rec['written']} written"

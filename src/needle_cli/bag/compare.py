@@ -7,13 +7,19 @@ two flattened messages are compared leaf by leaf:
 
 * integers, booleans and strings must be equal;
 * floats must satisfy ``|a - b| <= abs_tol + rel_tol * |b|`` (NaN equals NaN);
-* a ``builtin_interfaces/Time`` leaf (any ``*.stamp``, ``start_time``,
-  ``clock``) is compared as seconds with ``stamp_tol_s``;
+* a ``builtin_interfaces/Time`` or ``Duration`` leaf (``header.stamp``,
+  ``start_time``, ``clock``, ``time_from_start``) is compared as seconds with
+  ``stamp_tol_s``;
 * a per-field tolerance (matched by the path with indices removed, e.g.
   ``pose.position.x``) overrides the float tolerance for that field.
 
-A topic listed as exact is compared as raw bytes first; only when the bytes
-differ are the fields compared (all with zero tolerance) to say where.
+A topic listed as exact must be the same bit for bit: every field's bits
+equal, which is tested on the *canonical* CDR (the message re-serialised with
+zeroed alignment padding), because the padding bytes a DDS writer sends are
+not initialised and differ from one run to the next (seen with the driver's
+StepPulseTrain: three bytes after ``directions``). When they differ, the
+fields are compared with zero tolerance to say where; equal values in
+different bits (``-0.0`` vs ``0.0``, NaN payloads) still fail.
 """
 
 from __future__ import annotations
@@ -21,7 +27,7 @@ from __future__ import annotations
 import math
 import re
 from dataclasses import dataclass, field, fields, is_dataclass
-from typing import Any, Iterable, Mapping, NamedTuple, Sequence
+from typing import Any, Callable, Iterable, Mapping, NamedTuple, Sequence
 
 import numpy as np
 
@@ -36,7 +42,7 @@ __all__ = [
     "parse_tolerances",
 ]
 
-_TIME_TYPE = "builtin_interfaces/msg/Time"
+_TIME_TYPES = frozenset({"builtin_interfaces/msg/Time", "builtin_interfaces/msg/Duration"})
 _INDEX = re.compile(r"\[\d+\]")
 
 
@@ -55,7 +61,7 @@ class Tolerances:
     per_field : mapping of str to float
         Absolute tolerance for one field, keyed by its index-free path.
     exact_topics : frozenset of str
-        Topics that must be identical byte for byte.
+        Topics that must be identical bit for bit (see the module docstring).
     """
 
     abs_tol: float = 1e-9
@@ -110,13 +116,13 @@ class StreamComparison:
 
 
 def _is_time(obj: Any) -> bool:
-    return getattr(obj, "__msgtype__", "") == _TIME_TYPE
+    return getattr(obj, "__msgtype__", "") in _TIME_TYPES
 
 
 def flatten(msg: Any, prefix: str = "") -> dict[str, Any]:
     """Flatten a decoded message into ``path -> leaf``.
 
-    Leaves are Python ints, floats, bools and strings; a Time is one leaf,
+    Leaves are Python ints, floats, bools and strings; a Time or Duration is one leaf,
     a ``(sec, nanosec)`` tuple, so that it is compared as a time. Sequences
     contribute ``path[len]`` (their length) and one entry per element.
     """
@@ -195,12 +201,19 @@ def compare_streams(
     replayed: Sequence[tuple[bytes, Any]],
     *,
     tolerances: Tolerances,
+    canonical: Callable[[Any], bytes] | None = None,
 ) -> StreamComparison:
     """Compare the k-th recorded message of ``topic`` with the k-th replayed one.
 
     Parameters
     ----------
     recorded, replayed : sequence of (raw CDR bytes, decoded message)
+    canonical : callable, optional
+        Decoded message -> canonical CDR (zeroed padding); two messages whose
+        canonical bytes are equal are identical bit for bit. Without it the raw
+        bytes are compared.
+
+    ``n_identical_bytes`` counts the pairs identical bit for bit.
     """
     exact = topic in tolerances.exact_topics
     n = min(len(recorded), len(replayed))
@@ -208,13 +221,14 @@ def compare_streams(
     identical = 0
     for k in range(n):
         (ra, ma), (rb, mb) = recorded[k], replayed[k]
-        if bytes(ra) == bytes(rb):
+        if bytes(ra) == bytes(rb) or (canonical is not None and bytes(canonical(ma)) == bytes(canonical(mb))):
             identical += 1
             continue
         diffs = compare_messages(ma, mb, tolerances=tolerances, exact=exact)
         if exact and not diffs:
-            # Same values, different bytes (e.g. padding): still not bit-identical.
-            diffs = [FieldDiff("<bytes>", len(ra), len(rb), None)]
+            # Equal as numbers, different bits (-0.0 and 0.0, NaN payloads; or
+            # raw padding when no canonical form was given).
+            diffs = [FieldDiff("<bits>", bytes(ra).hex(), bytes(rb).hex(), None)]
         if diffs:
             mismatches.append((k, tuple(diffs)))
     return StreamComparison(
@@ -234,7 +248,7 @@ def format_comparisons(comparisons: Iterable[StreamComparison], *, max_diffs: in
         status = "OK" if c.ok else "MISMATCH"
         lines.append(
             f"{c.topic}: {status}  recorded {c.n_recorded}, replayed {c.n_replayed}, "
-            f"byte-identical {c.n_identical_bytes}/{c.n_compared}, messages differing {len(c.mismatches)}"
+            f"bit-identical {c.n_identical_bytes}/{c.n_compared}, messages differing {len(c.mismatches)}"
         )
         shown = 0
         for k, diffs in c.mismatches:

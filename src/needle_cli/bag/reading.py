@@ -40,7 +40,12 @@ class TopicInfo(NamedTuple):
 
 @dataclass(frozen=True)
 class BagInfo:
-    """A bag's contents as read by both readers."""
+    """A bag's contents as read by both readers.
+
+    ``decoded_equal``: both see the same messages (topic, log time, bytes) and
+    every message mcap-ros2-support can decode decodes to the same values as
+    with rosbags; ``mcap_undecodable`` names the schemas it cannot decode.
+    """
 
     path: Path
     storage: str
@@ -50,6 +55,7 @@ class BagInfo:
     duration_ns: int
     custom_data: dict[str, str]
     decoded_equal: bool
+    mcap_undecodable: tuple[str, ...] = ()
 
     @property
     def consistent(self) -> bool:
@@ -67,6 +73,7 @@ class BagInfo:
             "topics": [t._asdict() for t in self.topics],
             "message_count": sum(t.count_rosbags for t in self.topics),
             "readers_agree": self.consistent,
+            "mcap_ros2_undecodable_types": list(self.mcap_undecodable),
             "recorder": json.loads(recorder) if recorder else None,
         }
 
@@ -103,16 +110,36 @@ def mcap_files(path: Path | str) -> list[Path]:
     return [Path(path) / p for p in metadata(path)["relative_file_paths"]]
 
 
-def read_mcap(path: Path | str) -> Iterator[tuple[str, int, bytes, Any]]:
+def read_mcap(path: Path | str, *, undecodable: set[str] | None = None) -> Iterator[tuple[str, int, bytes, Any]]:
     """(topic, log time ns, CDR bytes, decoded) from the MCAP file(s), with the
-    independent ``mcap`` reader and the ``mcap-ros2-support`` decoder."""
+    independent ``mcap`` reader and the ``mcap-ros2-support`` decoder.
+
+    mcap-ros2-support cannot parse some schemas ROS itself writes (its vendored
+    rosidl parser rejects type names with an underscore, such as an action's
+    ``Insert_FeedbackMessage``); such messages are yielded with ``decoded`` None
+    and their schema names are added to ``undecodable``.
+    """
     from mcap.reader import make_reader
     from mcap_ros2.decoder import DecoderFactory
 
+    factory = DecoderFactory()
+    decoders: dict[int, Any] = {}
     for file in mcap_files(path):
         with open(file, "rb") as fh:
-            reader = make_reader(fh, decoder_factories=[DecoderFactory()])
-            for _schema, channel, message, decoded in reader.iter_decoded_messages(log_time_order=True):
+            reader = make_reader(fh)
+            for schema, channel, message in reader.iter_messages(log_time_order=True):
+                if schema is None:
+                    decoded = None
+                else:
+                    if schema.id not in decoders:
+                        try:
+                            decoders[schema.id] = factory.decoder_for(channel.message_encoding, schema)
+                        except Exception:  # the decoder's parser errors have no common base class
+                            decoders[schema.id] = None
+                    decoder = decoders[schema.id]
+                    decoded = decoder(message.data) if decoder is not None else None
+                    if decoder is None and undecodable is not None:
+                        undecodable.add(schema.name)
                 yield channel.topic, int(message.log_time), bytes(message.data), decoded
 
 
@@ -169,15 +196,20 @@ def bag_info(path: Path | str) -> BagInfo:
     custom = dict(meta.get("custom_data") or {})
     store = typestore()
     rb = list(read_raw(path))
-    mc = list(read_mcap(path))
+    undecodable: set[str] = set()
+    mc = list(read_mcap(path, undecodable=undecodable))
     n_rb = Counter(m.topic for m in rb)
     n_mc = Counter(m[0] for m in mc)
     equal = len(rb) == len(mc)
     if equal:
         # Same order (log time, ties in file order), same bytes, same decoded values.
         for a, b in zip(sorted(rb, key=lambda m: (m.timestamp_ns, m.topic, m.data)), sorted(mc, key=lambda m: (m[1], m[0], m[2]))):
-            if a.topic != b[0] or a.timestamp_ns != b[1] or a.data != b[2] or not _same(store.deserialize_cdr(a.data, a.msgtype), b[3]):
+            if a.topic != b[0] or a.timestamp_ns != b[1] or a.data != b[2]:
+                equal = False
+                break
+            if b[3] is not None and not _same(store.deserialize_cdr(a.data, a.msgtype), b[3]):
                 equal = False
                 break
     topics = tuple(TopicInfo(t, types[t], n_rb.get(t, 0), n_mc.get(t, 0)) for t in sorted(types))
-    return BagInfo(path, storage, version, topics, start if rb else 0, duration if rb else 0, custom, equal)
+    return BagInfo(path, storage, version, topics, start if rb else 0, duration if rb else 0, custom, equal,
+                   tuple(sorted(undecodable)))

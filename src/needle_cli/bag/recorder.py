@@ -17,17 +17,17 @@ from __future__ import annotations
 import json
 import threading
 from pathlib import Path
-from typing import Any, Mapping, NamedTuple, Sequence
+from typing import Any, Literal, Mapping, NamedTuple, Sequence
 
 from rosbags.interfaces import Qos
 from rosbags.rosbag2 import StoragePlugin, Writer
 
-from .types import typestore
+from .types import definition, typestore
 
 __all__ = ["BAG_VERSION", "TopicStats", "RecordStats", "Recorder"]
 
 # rosbag2 metadata version written by Kilted's rosbag2 (9 adds per-topic type hashes).
-BAG_VERSION = 9
+BAG_VERSION: Literal[9] = 9
 
 
 class TopicStats(NamedTuple):
@@ -132,8 +132,9 @@ class Recorder:
             if msgtype not in self._store.fielddefs:
                 self._notes[topic] = f"type {msgtype} unknown to the typestore: not written"
                 return False
+            msgdef, rihs01 = definition(msgtype)
             self._conns[topic] = self._writer.add_connection(
-                topic, msgtype, typestore=self._store, offered_qos_profiles=list(qos)
+                topic, msgtype, msgdef=msgdef, rihs01=rihs01, offered_qos_profiles=list(qos)
             )
             return True
 

@@ -50,14 +50,33 @@ def _wanted(topic: str, *, topics: Sequence[str], prefixes: Sequence[str]) -> bo
 
 
 class _Sink:
-    """The callback of one raw subscription: bytes and the middleware's receive time."""
+    """The callback of one raw subscription: bytes and the middleware's receive time.
+
+    After the message the executor handed it, it takes whatever else is queued
+    on the subscription (up to ``_BATCH``) itself: the executor builds a wait set
+    for every message it hands out, which caps a Python recorder at a few
+    hundred messages per second on a loaded machine; taking a backlog directly
+    costs one ``take`` each.
+    """
+
+    _BATCH = 1000
 
     def __init__(self, node: "RecorderNode", topic: str) -> None:
         self._node, self._topic = node, topic
+        self.subscription: Any = None
 
     def __call__(self, data: bytes, info: Any) -> None:
-        stamp = info["received_timestamp"] or time.time_ns()
-        self._node.on_message(self._topic, data, int(stamp))
+        self._node.on_message(self._topic, data, int(info["received_timestamp"] or time.time_ns()))
+        sub = self.subscription
+        if sub is None:
+            return
+        for _ in range(self._BATCH):
+            with sub.handle:
+                taken = sub.handle.take_message(sub.msg_type, sub.raw)
+            if taken is None:
+                return
+            data, info = taken
+            self._node.on_message(self._topic, data, int(info["received_timestamp"] or time.time_ns()))
 
 
 class RecorderNode(Node):
@@ -99,7 +118,7 @@ class RecorderNode(Node):
         self._capture_params = capture_params
         self._param_nodes: dict[str, Any] = {}
         self.handled = 0
-        self.on_new_topic: Callable[[str, str], None] = lambda topic, msgtype: None
+        self.on_new_topic: Callable[[str, str], object] = lambda topic, msgtype: None
         self.create_timer(discovery_period_s, self.discover)
 
     def on_message(self, topic: str, data: bytes, stamp_ns: int) -> None:
@@ -121,7 +140,8 @@ class RecorderNode(Node):
                 self._subs[name] = None
                 continue
             self._recorder.add_topic(name, msgtype, qos=[to_bag_qos(q) for q in offered])
-            self._subs[name] = self.create_subscription(cls, name, _Sink(self, name), adapted_qos(offered), raw=True)
+            sink = _Sink(self, name)
+            sink.subscription = self._subs[name] = self.create_subscription(cls, name, sink, adapted_qos(offered), raw=True)
             self.on_new_topic(name, msgtype)
         if self._capture_params:
             self._discover_nodes()
@@ -139,7 +159,8 @@ class RecorderNode(Node):
             cap.step()
 
     def store_params(self, node_name: str, params: dict[str, Any]) -> None:
-        self._recorder.set_custom_data(f"needle.params.{node_name}", json.dumps(params, sort_keys=True))
+        # default=str: a byte-array parameter has no JSON form; its text is kept rather than the recorder failing
+        self._recorder.set_custom_data(f"needle.params.{node_name}", json.dumps(params, sort_keys=True, default=str))
 
 
 class _ParamCapture:
@@ -150,8 +171,8 @@ class _ParamCapture:
 
     def __init__(self, node: RecorderNode, full_name: str, list_t: Any, get_t: Any) -> None:
         self._node, self._name = node, full_name
-        self._list = node.create_client(list_t, f"{full_name}/list_parameters")
-        self._get = node.create_client(get_t, f"{full_name}/get_parameters")
+        self._list: Any = node.create_client(list_t, f"{full_name}/list_parameters")
+        self._get: Any = node.create_client(get_t, f"{full_name}/get_parameters")
         self._future: Any = None
         self._names: list[str] | None = None
         self._t0 = time.monotonic()
@@ -194,7 +215,7 @@ def record(
     domain_id: int | None = None,
     custom_data: dict[str, str] | None = None,
     node_name: str | None = None,
-    log: Callable[[str], None] = lambda line: sys.stderr.write(line + "\n"),
+    log: Callable[[str], object] = lambda line: sys.stderr.write(line + "\n"),
 ) -> RecordStats:
     """Record until ``duration_s`` passes, ``stop`` is set, or SIGINT/SIGTERM arrives.
 
@@ -203,7 +224,7 @@ def record(
     """
     stop = stop or threading.Event()
     recorder = Recorder(path, custom_data=custom_data).open()
-    previous: dict[int, Any] = {}
+    previous: dict[signal.Signals, Any] = {}
     if threading.current_thread() is threading.main_thread():
         for sig in (signal.SIGINT, signal.SIGTERM):
             previous[sig] = signal.signal(sig, lambda *_: stop.set())
@@ -219,7 +240,8 @@ def record(
         while not stop.is_set() and (deadline is None or time.monotonic() < deadline):
             executor.spin_once(timeout_sec=0.02)
         # Drain what the middleware already holds: spin until a pass takes nothing.
-        drain_deadline = time.monotonic() + 2.0
+        # (bounded, so that a publisher that never stops cannot keep the recorder alive)
+        drain_deadline = time.monotonic() + 30.0
         while time.monotonic() < drain_deadline:
             before = node.handled
             for _ in range(50):

@@ -5,13 +5,14 @@ The node under test is started here, from ``<prefix>/lib/<package>/<exe>``,
 with ``use_sim_time:=true`` and the parameters it ran with (stored in the bag
 by the recorder; ``params`` override them), on a private ROS domain. Then:
 
-1. wait until the node subscribes to every input topic and ``/clock``
-   (publisher matched), configure and activate it if it is a lifecycle node,
-   and subscribe to its outputs once it publishes them (subscription matched);
+1. configure and activate it if it is a lifecycle node, wait until it
+   subscribes to every input topic and ``/clock`` (publisher matched), and subscribe to its outputs once it publishes them (subscription matched);
 2. publish the recorded inputs, raw CDR bytes, in recorded order, at the
-   recorded intervals (scaled by ``rate``); after each one wait until the node
-   has produced as many outputs as it had in the recording by then (its outputs
-   are the acknowledgement; see :mod:`.replay_plan`);
+   recorded intervals (scaled by ``rate``); after each one wait until the
+   node's process is idle (:mod:`.idle`: a clock tick cannot be acknowledged
+   otherwise) and until it has produced as many outputs as it had in the
+   recording by then (its outputs are the acknowledgement; see
+   :mod:`.replay_plan`);
 3. wait for the last expected output, then until no further output arrives for
    ``settle_s`` (so extra outputs are caught), stop the node, and compare the
    outputs topic by topic with :func:`.compare.compare_streams`.
@@ -26,29 +27,31 @@ import signal
 import subprocess
 import sys
 import tempfile
-import threading
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any, Callable, Mapping
 
 from .compare import StreamComparison, Tolerances, compare_streams
+from .idle import wait_idle
 from .reading import custom_data, read_raw
 from .replay_plan import CLOCK_TOPIC, NODE_SPECS, NodeSpec, ReplayPlan, plan_replay
 from .types import typestore
 
-__all__ = ["NODE_SPECS", "NodeSpec", "ReplayError", "ReplayResult", "replay", "allocate_domain_id"]
+__all__ = ["NODE_SPECS", "NodeSpec", "ReplayError", "ReplayResult", "replay", "compare_replays", "allocate_domain_id"]
 
 _LOCK_DIR = Path(tempfile.gettempdir()) / "needle-ros-domains"  # shared with tests/rosutil.py
-_held: list[Any] = []
 
 
 class ReplayError(Exception):
     """The replay could not run (no inputs, the node did not come up or died)."""
 
 
-def allocate_domain_id(first: int = 20, last: int = 200) -> int:
-    """Reserve a ROS domain id no other replay or test graph on this machine holds."""
+def allocate_domain_id(first: int = 20, last: int = 200) -> tuple[int, Any]:
+    """Reserve a ROS domain id no other replay or test graph on this machine holds.
+
+    Returns the id and the open lock file; closing the file releases the id.
+    """
     _LOCK_DIR.mkdir(exist_ok=True)
     start = first + (os.getpid() * 104729) % (last - first)
     for k in range(last - first):
@@ -59,8 +62,7 @@ def allocate_domain_id(first: int = 20, last: int = 200) -> int:
         except OSError:
             fh.close()
             continue
-        _held.append(fh)
-        return did
+        return did, fh
     raise ReplayError("no free ROS domain id")
 
 
@@ -72,9 +74,10 @@ class ReplayResult:
     n_inputs: int
     comparisons: tuple[StreamComparison, ...]
     skipped_before_first_input: int
-    waits_timed_out: int
+    waits_timed_out: tuple[str, ...]
     params: Mapping[str, Any]
     node_exit: int | None
+    replayed: Mapping[str, tuple[str, tuple[bytes, ...]]] = field(default_factory=dict)  # topic -> (type, CDR)
 
     @property
     def ok(self) -> bool:
@@ -85,8 +88,8 @@ class ReplayResult:
         text = f"replay of {self.node}: {self.n_inputs} inputs fed; {verdict}"
         if self.skipped_before_first_input:
             text += f"\n({self.skipped_before_first_input} recorded outputs before the first input not compared)"
-        if self.waits_timed_out:
-            text += f"\n({self.waits_timed_out} waits for an expected output timed out)"
+        for line in self.waits_timed_out:
+            text += f"\nwait timed out: {line}"
         return text
 
     def as_dict(self) -> dict[str, Any]:
@@ -95,7 +98,7 @@ class ReplayResult:
             "ok": self.ok,
             "inputs": self.n_inputs,
             "skipped_before_first_input": self.skipped_before_first_input,
-            "waits_timed_out": self.waits_timed_out,
+            "waits_timed_out": list(self.waits_timed_out),
             "params": dict(self.params),
             "topics": [
                 {
@@ -103,7 +106,7 @@ class ReplayResult:
                     "ok": c.ok,
                     "recorded": c.n_recorded,
                     "replayed": c.n_replayed,
-                    "byte_identical": c.n_identical_bytes,
+                    "bit_identical": c.n_identical_bytes,
                     "differences": [
                         {"message": k, "field": d.path, "recorded": d.recorded, "replayed": d.replayed, "tolerance": d.tolerance}
                         for k, diffs in c.mismatches
@@ -116,11 +119,20 @@ class ReplayResult:
 
 
 def _param_text(v: Any) -> str:
+    """A parameter value as rcl's ``-p name:=value`` (YAML) reads it back with its type."""
     if isinstance(v, bool):
         return "true" if v else "false"
+    if isinstance(v, int):
+        return str(v)
+    if isinstance(v, float):
+        text = repr(v)
+        mantissa, e, exponent = text.partition("e")
+        if e and "." not in mantissa:
+            text = f"{mantissa}.0e{exponent}"  # YAML reads 2e-05 as a string, 2.0e-05 as a float
+        return text
     if isinstance(v, (list, tuple)):
-        return "[" + ",".join(json.dumps(x) if isinstance(x, str) else _param_text(x) for x in v) + "]"
-    return str(v)
+        return "[" + ",".join(_param_text(x) for x in v) + "]"
+    return "'" + str(v).replace("'", "''") + "'"
 
 
 def node_command(spec: NodeSpec, params: Mapping[str, Any], *, executable: Path | None = None) -> list[str]:
@@ -150,18 +162,19 @@ def replay(
     rate: float = 1.0,
     timeout_s: float = 20.0,
     settle_s: float = 0.3,
+    clock_hz: float = 100.0,
     executable: Path | None = None,
-    log: Callable[[str], None] = lambda line: sys.stderr.write(line + "\n"),
+    log: Callable[[str], object] = lambda line: sys.stderr.write(line + "\n"),
 ) -> ReplayResult:
     """Replay ``bag`` into the node of ``spec`` and compare its outputs (see module doc)."""
     bag = Path(bag)
     tolerances = tolerances or spec.tolerances
-    plan = plan_replay(read_raw(bag), spec=spec)
+    plan = plan_replay(read_raw(bag), spec=spec, clock_hz=clock_hz)
     if not any(e.topic != CLOCK_TOPIC for e in plan.events):
         raise ReplayError(f"{bag}: no messages on {', '.join(spec.inputs)}: nothing to replay into {spec.name}")
     merged = {**recorded_params(bag, spec.name), **(params or {})}
-    domain = allocate_domain_id()
-    with tempfile.TemporaryFile() as node_log:
+    domain, lock = allocate_domain_id()
+    with lock, tempfile.TemporaryFile() as node_log:
         env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST", PYTHONUNBUFFERED="1")
         env.setdefault("AMENT_PREFIX_PATH", sys.prefix)
         proc = subprocess.Popen(node_command(spec, merged, executable=executable), env=env,
@@ -172,21 +185,62 @@ def replay(
         finally:
             exit_code = _stop(proc)
     store = typestore()
-    comparisons = []
+    comparisons: list[StreamComparison] = []
     for topic in spec.outputs:
-        recorded = plan.expected[topic]
-        msgtype = recorded[0].msgtype if recorded else None
-        rec = [(m.data, store.deserialize_cdr(m.data, m.msgtype)) for m in recorded]
-        rep = [(b, store.deserialize_cdr(b, msgtype or got_types(topic))) for b in got[topic]]
-        comparisons.append(compare_streams(topic, rec, rep, tolerances=tolerances))
+        msgtype, replayed = got[topic]
+        rec = [(m.data, store.deserialize_cdr(m.data, m.msgtype)) for m in plan.expected[topic]]
+        rep = [(b, store.deserialize_cdr(b, msgtype)) for b in replayed]
+        comparisons += _compare_topic(topic, rec, rep, key=spec.stream_keys.get(topic), tolerances=tolerances)
     return ReplayResult(spec.name, len(plan.events), tuple(comparisons), plan.skipped_before_first_input,
-                        timeouts, merged, exit_code)
+                        tuple(timeouts), merged, exit_code,
+                        {t: (mt, tuple(bs)) for t, (mt, bs) in got.items()})
 
 
-def got_types(topic: str) -> str:
-    from .types import TOPIC_TYPES
+def _compare_topic(
+    topic: str,
+    rec: list[tuple[bytes, Any]],
+    rep: list[tuple[bytes, Any]],
+    *,
+    key: str | None,
+    tolerances: Tolerances,
+) -> list[StreamComparison]:
+    """One comparison per topic, or per stream of it when it has a stream key."""
+    if key is None:
+        return [compare_streams(topic, rec, rep, tolerances=tolerances, canonical=_canonical)]
+    values = sorted({str(getattr(m, key)) for _b, m in rec + rep})
+    tol = tolerances
+    out = []
+    for v in values:
+        name = f"{topic}[{key}={v}]"
+        if topic in tolerances.exact_topics:
+            tol = replace(tolerances, exact_topics=tolerances.exact_topics | {name})
+        out.append(compare_streams(name, _pick(rec, key, v), _pick(rep, key, v), tolerances=tol, canonical=_canonical))
+    return out
 
-    return TOPIC_TYPES[topic]
+
+def _decode(store: Any, blobs: tuple[bytes, ...], msgtype: str) -> list[tuple[bytes, Any]]:
+    return [(x, store.deserialize_cdr(x, msgtype)) for x in blobs]
+
+
+def _pick(pairs: list[tuple[bytes, Any]], key: str, value: str) -> list[tuple[bytes, Any]]:
+    return [p for p in pairs if str(getattr(p[1], key)) == value]
+
+
+def _canonical(msg: Any) -> bytes:
+    return bytes(typestore().serialize_cdr(msg, msg.__msgtype__))
+
+
+def compare_replays(first: ReplayResult, second: ReplayResult) -> tuple[StreamComparison, ...]:
+    """Two replays of one bag, compared bit for bit (replay determinism): the
+    check that holds even for a bag recorded on wall time, where the node's
+    stamps cannot equal the recorded ones."""
+    store = typestore()
+    out = []
+    for topic, (msgtype, a) in first.replayed.items():
+        _, b = second.replayed.get(topic, (msgtype, ()))
+        out.append(compare_streams(topic, _decode(store, a, msgtype), _decode(store, b, msgtype), canonical=_canonical,
+                                   tolerances=Tolerances(abs_tol=0.0, rel_tol=0.0, exact_topics=frozenset({topic}))))
+    return tuple(out)
 
 
 def _stop(proc: subprocess.Popen[bytes]) -> int | None:
@@ -213,8 +267,8 @@ def _drive(
     rate: float,
     timeout_s: float,
     settle_s: float,
-    log: Callable[[str], None],
-) -> tuple[dict[str, list[bytes]], int]:
+    log: Callable[[str], object],
+) -> tuple[dict[str, tuple[str, list[bytes]]], list[str]]:
     from .replay_node import ReplayFeeder
 
     def check_alive() -> None:
@@ -225,12 +279,14 @@ def _drive(
 
     types = {e.topic: e.msgtype for e in plan.events}
     with ReplayFeeder(domain_id=domain, input_types=types, output_topics=spec.outputs) as feeder:
-        feeder.wait_inputs_matched(timeout_s=timeout_s, check=check_alive)
+        # A lifecycle node may create its subscriptions in on_configure: activate first.
         if spec.lifecycle:
             feeder.activate(spec.name, timeout_s=timeout_s, check=check_alive)
+        feeder.wait_inputs_matched(timeout_s=timeout_s, check=check_alive)
         feeder.subscribe_outputs(timeout_s=timeout_s, check=check_alive)
         feeder.clear()
-        timeouts = feeder.feed(plan, rate=rate, timeout_s=timeout_s, check=check_alive)
+        timeouts = feeder.feed(plan, rate=rate, timeout_s=timeout_s, check=check_alive,
+                               settle=lambda: wait_idle(proc.pid))
         feeder.settle(plan.n_expected, settle_s=settle_s, timeout_s=timeout_s)
         log(f"replayed {len(plan.events)} inputs into {spec.name}; {feeder.total()} outputs, {plan.n_expected} recorded")
         return feeder.outputs(), timeouts

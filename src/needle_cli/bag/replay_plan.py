@@ -21,8 +21,9 @@ from typing import Iterable, Mapping, NamedTuple
 
 from .compare import Tolerances
 from .reading import RawMessage
+from .types import typestore
 
-__all__ = ["CLOCK_TOPIC", "NodeSpec", "NODE_SPECS", "ReplayPlan", "plan_replay"]
+__all__ = ["CLOCK_TOPIC", "NodeSpec", "NODE_SPECS", "ReplayPlan", "plan_replay", "synthesize_clock", "clock_message"]
 
 CLOCK_TOPIC = "/clock"
 
@@ -46,6 +47,10 @@ class NodeSpec:
         Default comparison tolerances (``--tolerance`` adjusts them).
     lifecycle : bool
         Configure and activate it before feeding (a lifecycle node).
+    stream_keys : mapping of topic to field name
+        A topic that carries several independent streams is compared stream by
+        stream, split by this field (the driver's chunks of the two motors
+        interleave in an order that depends on timer phase, not on content).
     """
 
     name: str
@@ -55,6 +60,7 @@ class NodeSpec:
     outputs: tuple[str, ...]
     tolerances: Tolerances = field(default_factory=Tolerances)
     lifecycle: bool = False
+    stream_keys: Mapping[str, str] = field(default_factory=dict)
 
 
 NODE_SPECS: Mapping[str, NodeSpec] = {
@@ -67,6 +73,7 @@ NODE_SPECS: Mapping[str, NodeSpec] = {
         outputs=("/needle/step_pulses",),
         tolerances=Tolerances(abs_tol=0.0, rel_tol=0.0, stamp_tol_s=0.0, exact_topics=frozenset({"/needle/step_pulses"})),
         lifecycle=True,
+        stream_keys={"/needle/step_pulses": "motor"},
     ),
     # The tissue model is deterministic for a given seed; 1e-9 m / N absolute
     # covers a different summation order, nothing physical.
@@ -108,16 +115,56 @@ class ReplayPlan(NamedTuple):
         return sum(len(v) for v in self.expected.values())
 
 
-def plan_replay(messages: Iterable[RawMessage], *, spec: NodeSpec) -> ReplayPlan:
-    """Split a bag's messages (in log-time order) into a replay plan for ``spec``."""
+def clock_message(t_ns: int) -> RawMessage:
+    """A ``/clock`` message for sim time ``t_ns``, logged at ``t_ns``."""
+    store = typestore()
+    time_t = store.types["builtin_interfaces/msg/Time"]
+    clock_t = store.types["rosgraph_msgs/msg/Clock"]
+    msg = clock_t(clock=time_t(sec=t_ns // 1_000_000_000, nanosec=t_ns % 1_000_000_000))
+    return RawMessage(CLOCK_TOPIC, "rosgraph_msgs/msg/Clock", t_ns, bytes(store.serialize_cdr(msg, clock_t.__msgtype__)))
+
+
+def synthesize_clock(events: list[RawMessage], *, end_ns: int, clock_hz: float) -> list[RawMessage]:
+    """Interleave ``/clock`` ticks with ``events`` for a bag recorded without one.
+
+    Sim time is the bag's log time (as ``ros2 bag play --clock`` does): a tick
+    every ``1 / clock_hz`` from one period before the first input to ``end_ns``,
+    plus a tick at each input's own log time, published just before it, so the
+    node's clock reads the recorded receive time when the input arrives.
+    """
+    period = int(round(1e9 / clock_hz))
+    out: list[RawMessage] = []
+    t = events[0].timestamp_ns - period
+    for e in events:
+        while t < e.timestamp_ns:
+            out.append(clock_message(t))
+            t += period
+        out.append(clock_message(e.timestamp_ns))
+        out.append(e)
+    while t <= end_ns:
+        out.append(clock_message(t))
+        t += period
+    return out
+
+
+def plan_replay(messages: Iterable[RawMessage], *, spec: NodeSpec, clock_hz: float = 100.0) -> ReplayPlan:
+    """Split a bag's messages (in log-time order) into a replay plan for ``spec``.
+
+    When the bag holds no ``/clock`` (a graph run on wall time), ticks are
+    synthesised from the log times at ``clock_hz`` (:func:`synthesize_clock`).
+    """
     inputs = set(spec.inputs) | {CLOCK_TOPIC}
     events: list[RawMessage] = []
     outs: list[RawMessage] = []
+    end_ns = 0
     for m in messages:
+        end_ns = max(end_ns, m.timestamp_ns)
         if m.topic in inputs:
             events.append(m)
         elif m.topic in spec.outputs:
             outs.append(m)
+    if events and not any(e.topic == CLOCK_TOPIC for e in events):
+        events = synthesize_clock(events, end_ns=end_ns, clock_hz=clock_hz)
     if not events:
         return ReplayPlan((), {t: () for t in spec.outputs}, (), len(outs))
     # Only outputs after the first input are the node's answers to what is fed.

@@ -18,7 +18,7 @@ from typing import Any
 
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
-__all__ = ["TOPIC_TYPES", "interface_dirs", "typestore", "msgtype_of", "ACTION_FEEDBACK_TYPE", "ACTION_STATUS_TYPE"]
+__all__ = ["TOPIC_TYPES", "interface_dirs", "typestore", "definition", "msgtype_of", "ACTION_FEEDBACK_TYPE", "ACTION_STATUS_TYPE"]
 
 ACTION_FEEDBACK_TYPE = "needle_interfaces/action/Insert_FeedbackMessage"
 ACTION_STATUS_TYPE = "action_msgs/msg/GoalStatusArray"
@@ -58,7 +58,7 @@ def interface_dirs() -> list[Path]:
     return [c for c in candidates if (c / "msg").is_dir()]
 
 
-def _action_feedback_types(action_text: str) -> dict[str, Any]:
+def _action_feedback_types(action_text: str, *, kind: str = "action") -> dict[str, Any]:
     # An .action file is goal --- result --- feedback; rosidl wraps the feedback
     # with the goal id into <Action>_FeedbackMessage, the type on the wire.
     parts = action_text.split("\n---\n")
@@ -66,14 +66,39 @@ def _action_feedback_types(action_text: str) -> dict[str, Any]:
         raise ValueError("Insert.action: expected goal, result and feedback separated by '---'")
     feedback = parts[2]
     types: dict[str, Any] = {}
-    types.update(get_types_from_msg(feedback, "needle_interfaces/action/Insert_Feedback"))
+    types.update(get_types_from_msg(feedback, f"needle_interfaces/{kind}/Insert_Feedback"))
     types.update(
         get_types_from_msg(
-            "unique_identifier_msgs/UUID goal_id\nneedle_interfaces/action/Insert_Feedback feedback\n",
-            ACTION_FEEDBACK_TYPE,
+            f"unique_identifier_msgs/UUID goal_id\nneedle_interfaces/{kind}/Insert_Feedback feedback\n",
+            f"needle_interfaces/{kind}/Insert_FeedbackMessage",
         )
     )
     return types
+
+
+@functools.lru_cache(maxsize=1)
+def _alias_store() -> Any:
+    # rosbags writes message definitions only for pkg/msg/Name types; the same
+    # structure registered under msg/ names gives the definition text of the
+    # action feedback (its nested type is then spelled needle_interfaces/Insert_Feedback).
+    store = get_typestore(Stores.ROS2_KILTED)
+    action = interface_dirs()[0] / "action" / "Insert.action"
+    store.register(_action_feedback_types(action.read_text(), kind="msg"))
+    return store
+
+
+def definition(msgtype: str) -> tuple[str, str]:
+    """(message definition text, RIHS01 hash) of ``msgtype`` for a bag's connection.
+
+    The hash is always that of the true type (it matches what rosidl computes);
+    for an action type the text comes from its msg/ alias (see ``_alias_store``).
+    """
+    store = typestore()
+    rihs01 = store.hash_rihs01(msgtype)
+    if "/action/" in msgtype:
+        alias = msgtype.replace("/action/", "/msg/")
+        return _alias_store().generate_msgdef(alias, ros_version=2)[0], rihs01
+    return store.generate_msgdef(msgtype, ros_version=2)[0], rihs01
 
 
 @functools.lru_cache(maxsize=1)
