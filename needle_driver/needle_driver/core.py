@@ -134,6 +134,7 @@ class DriverCore:
         self._late_chunks = 0
         self._no_source_since: float | None = None
         self._running = False
+        self._t_end_s = -math.inf
         self._rules = {"stage": self.profile.stage.timing, "swim": self.profile.swim.timing}
         self._motor_profiles = {"stage": self.profile.stage, "swim": self.profile.swim}
 
@@ -207,7 +208,11 @@ class DriverCore:
         not_ready = self.backend.ready()
         if not_ready:
             return self._reject(f"rejected: {not_ready}")
-        if self._running and traj.velocities is not None and np.any(np.asarray(traj.velocities)[0] != 0.0):
+        # A moving start continues the running trajectory; "running" lasts to its
+        # nominal end, which can come after its last step (the final approach may
+        # cross no step boundary).
+        in_motion = self._running or now_s < self._t_end_s
+        if in_motion and traj.velocities is not None and np.any(np.asarray(traj.velocities)[0] != 0.0):
             return self._splice(traj, now_s=now_s, start_s=start_s)
         current = self.commanded_q()
         traj = self._snap_start(traj, current, at_rest=True)
@@ -241,6 +246,7 @@ class DriverCore:
         t0 = max(earliest, last_sent + guard, start_s if start_s is not None else -math.inf)
         self._trajectory_id += 1
         self._t0_s = t0
+        self._t_end_s = t0 + float(plan.duration_s)
         for motor, sched in schedules.items():
             b = self._books[motor]
             b.pending = deque(chunk_schedule(sched, max_steps_per_chunk=self.config.max_steps_per_chunk,
@@ -428,6 +434,7 @@ class DriverCore:
             b.last_sent_step_s = b.future[-1][0] if b.future else min(b.last_sent_step_s, at)
         self._trajectory_id += 1
         self._t0_s = at
+        self._t_end_s = at + float(plan.duration_s)
         for motor, sched in joined.items():
             b = self._books[motor]
             b.pending = deque(chunk_schedule(sched, max_steps_per_chunk=self.config.max_steps_per_chunk,
@@ -541,6 +548,7 @@ class DriverCore:
             b.future = keep
             b.last_sent_step_s = keep[-1][0] if keep else min(b.last_sent_step_s, at)
         self._running = False
+        self._t_end_s = -math.inf
         return [f"{reason}: trajectory {self._trajectory_id} stopped at t = {at:.3f} s, {dropped} queued step(s) "
                 f"dropped; holding position"]
 

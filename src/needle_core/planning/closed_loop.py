@@ -229,9 +229,19 @@ class InsertionController:
         return age if age > self.config.stale_pose_timeout_s else None
 
     def _aim_point(self, obs: Observation) -> F64:
+        """The target moved against the error of the measured tip from the plan.
+
+        The error is taken against the tip the running plan puts there at the
+        measurement's own time, not against forward kinematics of the measured
+        joints: the plan's tip is what the commands were meant to achieve, so the
+        error holds everything between command and tip (the mechanism's
+        backlash, lost steps, the tissue's deflection of the links, a tracker's
+        bias), and the correction, measured against the corrected plan, settles.
+        """
         if obs.tip_xy_m is None or obs.q is None:
             return self._aim
-        model_error = np.asarray(obs.tip_xy_m) - self.planner.tip_xy(obs.q)
+        t_meas = obs.tip_t_s if obs.tip_t_s is not None else obs.t_s
+        model_error = np.asarray(obs.tip_xy_m) - self.planner.tip_xy(self._planned_q(t_meas))
         return self.target - model_error
 
     def _retarget(self, obs: Observation, *, force: bool) -> Published | None:
