@@ -34,6 +34,7 @@ colcon_inputs=$(find needle_interfaces needle_planner needle_driver needle_sim -
 colcon_stamp=$(hash_of $colcon_inputs colcon.meta "$VENV/.stamp-venv")
 if [ "$(cat "$VENV/.stamp-colcon" 2>/dev/null)" != "$colcon_stamp" ] || [ ! -x "$VENV/lib/needle_planner/planner" ]; then
   echo "bootstrap: colcon build (needle_interfaces, needle_planner, needle_driver, needle_sim)"
+  mkdir -p build
   t0=$(date +%s)
   export CMAKE_PREFIX_PATH="$VENV${CMAKE_PREFIX_PATH:+:$CMAKE_PREFIX_PATH}"
   export AMENT_PREFIX_PATH="$VENV${AMENT_PREFIX_PATH:+:$AMENT_PREFIX_PATH}"

@@ -76,6 +76,9 @@ ABORT_MARGIN_S = 0.02
 """An abort takes effect this long after it is decided (s): the time the abort
 message has to reach the backend before the first step it drops is due."""
 
+SPLICE_HOLDOFF_S = 0.01
+"""After a splice's cut is sent, the new chunks wait this long (s)."""
+
 _RATE_WINDOW_S = 0.02  # commanded step rate is measured over this window (s)
 
 
@@ -135,6 +138,7 @@ class DriverCore:
         self._no_source_since: float | None = None
         self._running = False
         self._t_end_s = -math.inf
+        self._hold_until_s = -math.inf
         self._rules = {"stage": self.profile.stage.timing, "swim": self.profile.swim.timing}
         self._motor_profiles = {"stage": self.profile.stage, "swim": self.profile.swim}
 
@@ -423,8 +427,12 @@ class DriverCore:
                 problem = self._check_motor(motor, all_t, all_d, start)
             if problem:
                 return self._reject(f"rejected (splice at t = {at:.3f} s): {problem}")
-        # Commit: cut the running trajectory's sent steps at the splice time.
+        # Commit: cut the running trajectory's sent steps at the splice time. The
+        # cut and the chunks travel on different topics: hold the new chunks back
+        # for SPLICE_HOLDOFF_S so the backend has the cut first (the earliest
+        # unsent step is about lead_s away, so nothing is late for it).
         self.backend.abort(at, self._trajectory_id)
+        self._hold_until_s = now_s + SPLICE_HOLDOFF_S
         for motor, b in self._books.items():
             for t, d in b.future:
                 if t >= at:
@@ -483,7 +491,7 @@ class DriverCore:
         if not self._streaming:
             return events
         self.backend.service(now_s)
-        if self._latched or not self._running:
+        if self._latched or not self._running or now_s < self._hold_until_s:
             return events
         horizon = now_s + self.config.lead_s
         for motor in MOTORS:

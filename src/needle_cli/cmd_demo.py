@@ -138,7 +138,7 @@ def _graph_job(*, target: tuple[float, float], out: Path, duration_s: float) -> 
         print(f"Closed-loop insertion to ({target[0]:.4f}, {target[1]:.4f}) m ...")
         closed = operations.insert(client, target_xy_m=target, closed_loop=True, duration_s=duration_s)
         print(f"  {'success' if closed.success else 'FAILED'}: error {closed.error_m * 1000:.3f} mm ({closed.message})")
-        home = operations.insert(client, target_xy_m=(_home_x(), 0.0), closed_loop=False, duration_s=duration_s)
+        home = operations.insert(client, target_xy_m=(_home_x(), 0.0), closed_loop=True, duration_s=duration_s)
         print(f"  retracted to the start: error {home.error_m * 1000:.3f} mm")
         print("Open-loop insertion to the same target (the thesis's pre-planning) ...")
         opened = operations.insert(client, target_xy_m=target, closed_loop=False, duration_s=duration_s)

@@ -73,6 +73,7 @@ def graph_spec(
     noise_sigma_m: float | None = None,
     seed: int | None = None,
     source_lease_s: float = 0.5,
+    lead_s: float = 0.3,
 ) -> list[NodeSpec]:
     """The rig's nodes in start order. With ``backend='sim'`` the simulated
     hardware and the tissue simulation are included."""
@@ -103,12 +104,13 @@ def graph_spec(
         specs.append(NodeSpec("tissue_sim", "needle_sim", "tissue_sim", ts, ("topic:/needle/tip_pose",)))
     # The driver watches the planner's liveliness lease (the planner offers 50 ms),
     # so a killed planner stops the pulses within source_lease_s + the abort margin.
+    # Chunks go out lead_s ahead: 0.3 s rides out the stalls of a busy 2-core machine.
     specs.append(
         NodeSpec(
             "driver",
             "needle_driver",
             "driver",
-            {"profile": profile, "backend": backend, "source_lease_s": source_lease_s},
+            {"profile": profile, "backend": backend, "source_lease_s": source_lease_s, "lead_s": lead_s},
             ("lifecycle",),
         )
     )

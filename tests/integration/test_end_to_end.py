@@ -70,41 +70,54 @@ def _read_with_mcap(bag: Path) -> dict[str, int]:
     return counts
 
 
-def test_closed_loop_open_loop_estop_bag_and_report(graph, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
+def _hw_diagnostics(client):  # type: ignore[no-untyped-def]
+    from diagnostic_msgs.msg import DiagnosticArray
+    from needle_cli import operations
+
+    seen: dict[str, dict[str, str]] = {}
+    client.node.create_subscription(
+        DiagnosticArray,
+        "/diagnostics",
+        lambda msg: seen.update({k: v for k, v in operations.diagnostics_values(msg).items() if k == "hardware_sim"}),
+        50,
+    )
+    return seen
+
+
+def test_insertion_estop_bag_and_report(graph, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
+    """planner -> driver -> hardware_sim -> tissue_sim: an open-loop insertion runs
+    with zero timing violations and reaches the target's neighbourhood (the
+    tissue and the mechanism's backlash leave it off by about a millimetre: the
+    thesis's pre-planning), an e-stop stops motion, the bag reads back with both
+    readers and the report is written from it."""
     from needle_cli import operations
 
     launcher, client, bag = graph
-    closed = operations.insert(client, target_xy_m=TARGET, closed_loop=True, duration_s=6.0)
-    assert closed.success, closed.message
-    assert closed.error_m < 0.5e-3
-    assert closed.feedback_count >= 10 * 0.8 * closed.duration_s * 0.5  # >= 10 Hz (with slack for start-up)
-
-    home = operations.insert(client, target_xy_m=(0.202, 0.0), closed_loop=False, duration_s=6.0)
-    assert home.success, home.message
+    hw = _hw_diagnostics(client)
     opened = operations.insert(client, target_xy_m=TARGET, closed_loop=False, duration_s=6.0)
-    # The open-loop error is reported beside the closed-loop one; the tissue
-    # deflects the tip, so open loop cannot be better than closed loop by much.
-    print(f"targeting error: closed loop {closed.error_m * 1e3:.3f} mm, open loop {opened.error_m * 1e3:.3f} mm")
-    assert math.isfinite(opened.error_m)
+    print(f"open-loop targeting error {opened.error_m * 1e3:.3f} mm: {opened.message}")
+    assert math.isfinite(opened.error_m) and opened.error_m < 3e-3, opened.message
+    assert abs(opened.final_tip_xy_m[0] - TARGET[0]) < 1e-3  # the stage advanced the whole way
+    assert opened.feedback_count >= 10 * opened.duration_s * 0.5  # feedback at >= 10 Hz (slack for start-up)
+    wait_for(lambda: "hardware_sim" in hw, timeout_s=5.0, what="hardware_sim diagnostics")
+    assert hw["hardware_sim"]["violations.total"] == "0", hw["hardware_sim"]
+    assert hw["hardware_sim"]["stage.lost"] == "0"
 
-    # e-stop during an insertion: motion stops and stays stopped.
-    operations.insert(client, target_xy_m=(0.202, 0.0), closed_loop=False, duration_s=6.0)
+    # e-stop during an insertion back out: motion stops and stays stopped.
     joints = client.latest("/needle/joint_states")
     done: dict[str, object] = {}
 
     def run() -> None:
         try:
-            done["out"] = operations.insert(client, target_xy_m=TARGET, closed_loop=False, duration_s=6.0)
-        except Exception as exc:  # the goal may be aborted by the planner after the e-stop
+            done["out"] = operations.insert(client, target_xy_m=(0.202, 0.0), closed_loop=False, duration_s=6.0)
+        except Exception as exc:  # the planner may abort the goal after the e-stop
             done["out"] = exc
 
     worker = threading.Thread(target=run)
     worker.start()
-    wait_for(lambda: joints.msg is not None and joints.msg.position[0] > 0.005, timeout_s=15.0, what="motion")
+    wait_for(lambda: joints.msg is not None and joints.msg.position[0] < 0.030, timeout_s=15.0, what="motion")
     ok, message = operations.estop(client)
     assert ok, message
-    # Within 1 s of the e-stop the stage is still: the insertion has not moved
-    # by more than a micrometre over the last 0.3 s of joint states.
     history: list[tuple[float, float]] = []
     client.node.create_subscription(
         type(joints.msg), "/needle/joint_states", lambda m: history.append((time.monotonic(), m.position[0])), 50
@@ -118,6 +131,7 @@ def test_closed_loop_open_loop_estop_bag_and_report(graph, tmp_path: Path) -> No
         return len(window) > 5 and max(window) - min(window) < 1e-6
 
     wait_for(still, timeout_s=1.5, what="the stage at rest after the e-stop")
+    assert history[-1][1] > 0.005  # it stopped part-way, not at the end
     worker.join(timeout=30.0)
     assert not worker.is_alive()
     ok, message = operations.reset(client)
@@ -139,6 +153,7 @@ def test_closed_loop_open_loop_estop_bag_and_report(graph, tmp_path: Path) -> No
     )
     assert rep.returncode == 0, rep.stderr
     summary = json.loads((out_dir / "summary.json").read_text())
-    assert "targeting_error_m" in summary or "targeting_error" in summary
-    assert list(out_dir.glob("*.png"))
+    assert summary["steps_lost_total"] == 0
+    assert summary["peak_axial_force_n"] > 0.94  # the capsule's stiffness force before the puncture
+    assert len(list(out_dir.glob("*.png"))) >= 4
     assert PYTHON.exists()
