@@ -134,8 +134,12 @@ def test_every_violation_is_counted(ros_graph: RosGraph) -> None:
 
 def test_abort_drops_queued_steps(ros_graph: RosGraph) -> None:
     hw = Hw(ros_graph, {})
-    t = now_s() + 0.3
+    # The cut must not reach hardware_sim before the chunk it cuts, nor be lost
+    # before its subscription is matched: wait for both, then send in order.
+    wait_for(lambda: hw.aborts.get_subscription_count() > 0, timeout_s=10.0, what="hardware_sim on /needle/step_abort")
+    t = now_s() + 1.0
     hw.pulses.publish(chunk(start_s=t, offsets=[k * 1e-3 for k in range(400)]))
+    wait_for(lambda: hw.diag.get("stage.received") == "400", timeout_s=0.8, what="the chunk received")
     hw.aborts.publish(Header(stamp=stamp(t + 0.1), frame_id="1"))  # keep steps before t + 0.1 s: 100
     wait_for(lambda: hw.diag.get("stage.aborted") == "300", timeout_s=10.0, what="300 steps aborted")
     wait_for(lambda: hw.exec_steps()[0] == 100, timeout_s=10.0, what="100 steps executed")
