@@ -367,11 +367,15 @@ class DriverCore:
         if start_s is None:
             return self._reject("rejected: a trajectory that starts moving replaces the running one and needs "
                                 "header.stamp (the splice time); got none")
-        at = float(start_s)
-        if at < now_s + ABORT_MARGIN_S:
-            # Late (a busy machine): join the replacement where it is at the
-            # earliest cut we can still make, as the planner's splice rule says.
-            at = now_s + ABORT_MARGIN_S
+        # Steps already sent are committed (as in Klipper's queue): the
+        # replacement joins after the last of them, so no cut has to race the
+        # chunks to the hardware. A join later than the stamp takes the
+        # replacement where it is at the join, as the planner's splice rule says.
+        guard = max(self.config.pulse_width_s + r.dir_hold_s + r.dir_setup_s + r.min_step_spacing_s
+                    for r in self._rules.values())
+        last_sent = max(b.last_sent_step_s for b in self._books.values())
+        at = max(float(start_s), now_s + ABORT_MARGIN_S, last_sent + guard)
+        if at > float(start_s):
             try:
                 traj = self._late_join(traj, start_s=float(start_s), at_s=at)
             except NeedleError as exc:
@@ -431,8 +435,9 @@ class DriverCore:
         # cut and the chunks travel on different topics: hold the new chunks back
         # for SPLICE_HOLDOFF_S so the backend has the cut first (the earliest
         # unsent step is about lead_s away, so nothing is late for it).
-        self.backend.abort(at, self._trajectory_id)
-        self._hold_until_s = now_s + SPLICE_HOLDOFF_S
+        if any(t >= at for b in self._books.values() for t, _ in b.future):  # not by construction; kept as a guard
+            self.backend.abort(at, self._trajectory_id)
+            self._hold_until_s = now_s + SPLICE_HOLDOFF_S
         for motor, b in self._books.items():
             for t, d in b.future:
                 if t >= at:

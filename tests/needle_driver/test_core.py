@@ -309,7 +309,7 @@ def test_splice_replaces_the_running_trajectory_at_its_stamp():
                               np.vstack((qd0, [0.0, 0.0, 0.0])))
     r = core.submit(new, now_s=0.5, start_s=splice_at)
     assert r.accepted, r.message
-    assert sink.aborts and sink.aborts[-1][1] == splice_at
+    assert not sink.aborts  # the stamp is beyond the committed steps: nothing sent is cut
     run(core, sink, 0.5, 3.0)
     assert core.positions_steps()["stage"] == 600  # 6 mm at 10 um per step
     # no step of the first trajectory at or after the splice survives in the books
@@ -326,11 +326,15 @@ def test_splice_is_refused_too_close_to_now_or_without_a_stamp():
                               np.vstack((qd0, [0.0, 0.0, 0.0])))
     r = core.submit(new, now_s=0.5)
     assert not r.accepted and "header.stamp" in r.message
-    # a stamp already passed joins the replacement where it is at the earliest cut
-    # (new starts from the old state at local 0.4 s, i.e. at 0.5 s on the clock)
+    # a stamp inside the committed steps joins the replacement after them, where
+    # it is then (new starts from the old state at local 0.4 s, i.e. 0.5 s on the clock)
     r = core.submit(new, now_s=0.5, start_s=0.5)
     assert r.accepted, r.message
-    assert sink.aborts[-1][1] == pytest.approx(0.5 + ABORT_MARGIN_S)
+    assert not sink.aborts
+    run(core, sink, 0.5, 3.0)
+    # ends at 6 mm, less the whole steps the join shifted it by (this test's
+    # replacement is not the exact continuation of the first trajectory)
+    assert abs(core.positions_steps()["stage"] - 600) <= 3
 
 
 def test_a_start_within_tolerance_is_snapped_to_the_commanded_position():

@@ -250,19 +250,10 @@ class InsertionController:
         aim = self._aim_point(obs)
         if not force and float(np.hypot(*(aim - self._aim))) < self.config.correction_deadband_m:
             return None
-        goal = None
-        # An aim beyond the workspace (the correction saturates): move it back
-        # toward the target until it can be reached, rather than not correcting.
-        for scale in (1.0, 0.9, 0.75, 0.5, 0.25):
-            trial = self.target + scale * (aim - self.target)
-            try:
-                goal = self.planner.actuation.ik(trial, seed=self._goal_a)
-            except UnreachableError as exc:
-                self._note = f"corrected aim ({aim[0]:.6g}, {aim[1]:.6g}) m unreachable: {exc}"
-                continue
-            aim = trial
-            break
-        if goal is None:
+        try:
+            goal = self.planner.actuation.ik(aim, seed=self._goal_a)
+        except UnreachableError as exc:
+            self._note = f"corrected aim ({aim[0]:.6g}, {aim[1]:.6g}) m unreachable: {exc}"
             return None
         ts = obs.t_s + self.config.splice_lead_s
         rest_s = self.planner.default_duration(self.planner.tip_xy(self._planned_q(ts)), aim)
