@@ -241,7 +241,7 @@ def record(
             executor.spin_once(timeout_sec=0.02)
         # Drain what the middleware already holds: spin until a pass takes nothing.
         # (bounded, so that a publisher that never stops cannot keep the recorder alive)
-        drain_deadline = time.monotonic() + 30.0
+        drain_deadline = time.monotonic() + 10.0
         while time.monotonic() < drain_deadline:
             before = node.handled
             for _ in range(50):

@@ -171,6 +171,7 @@ class InsertionController:
         self._t_start = 0.0
         self._t_begin = 0.0
         self._end_s = 0.0
+        self._deadline_s = math.inf
         self._last_replan = -math.inf
         self._hold_since: float | None = None
         self._note = ""
@@ -291,6 +292,9 @@ class InsertionController:
             return self._finish(obs, False, str(exc))
         t0 = obs.t_s + self.config.splice_lead_s
         self._t_begin = t0
+        # A hard end: corrections move the plan's end, but never past this (the
+        # planned duration, then settle_timeout_s, then as long again to correct).
+        self._deadline_s = t0 + 2.0 * planned.duration_s + self.config.settle_timeout_s
         self._goal_a = np.asarray(planned.actuator.sample(planned.duration_s).q)
         pub = self._publish(shift(planned.actuator, t0), t_s=t0, t_end_s=t0 + planned.duration_s, reason="plan")
         self._last_replan = obs.t_s
@@ -327,15 +331,17 @@ class InsertionController:
         if cfg.closed_loop and obs.t_s - self._last_replan >= cfg.replan_period_s:
             self._last_replan = obs.t_s
             pub = self._retarget(obs, force=False)
+        if obs.t_s >= self._deadline_s:
+            return self._at_end(obs, force_late=True)
         if obs.t_s >= self._end_s and pub is None:
             return self._at_end(obs)
         return StepOutput(pub, self._feedback(obs), None)
 
-    def _at_end(self, obs: Observation) -> StepOutput:
+    def _at_end(self, obs: Observation, *, force_late: bool = False) -> StepOutput:
         cfg = self.config
         meas_t = obs.tip_t_s if obs.tip_t_s is not None else obs.q_t_s
         settled = meas_t is not None and meas_t >= self._end_s
-        late = obs.t_s - self._end_s > cfg.settle_timeout_s
+        late = force_late or obs.t_s - self._end_s > cfg.settle_timeout_s
         if not settled and not late:
             return StepOutput(None, self._feedback(obs), None)
         tip, _, source = self._tip(obs)
