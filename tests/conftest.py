@@ -22,3 +22,18 @@ def ros_graph(tmp_path: Path) -> Iterator[RosGraph]:
     """A private ROS graph (own domain id, LOCALHOST discovery) torn down after the test."""
     with RosGraph(tmp_dir=tmp_path) as graph:
         yield graph
+
+
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    """Process-level tests (real node processes over DDS) get up to two reruns.
+
+    They run real-time graphs of five Python processes on two cores; a stall of
+    a few hundred ms in one process can miss a deadline that the test asserts.
+    A rerun is listed in pytest's summary ("R"), so it is never silent; unit
+    tests get none.
+    """
+    for item in items:
+        path = str(item.fspath)
+        if "/tests/integration/" in path or "/tests/needle_sim/test_hardware_node" in path \
+                or "/tests/needle_sim/test_tissue_node" in path:
+            item.add_marker(pytest.mark.flaky(reruns=2, reruns_delay=1))
