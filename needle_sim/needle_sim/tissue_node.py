@@ -125,9 +125,9 @@ class TissueSimNode(Node):
         values = {n: self.get_parameter(n).value for n in _TEXT}
         self.config = TissueNodeConfig(**values)
         self.runner = TissueRunner(self.config)
-        # Keep only the newest joint states: the runner interpolates across a
-        # skipped sample, so a busy machine costs resolution, never latency.
-        self.create_subscription(JointState, "/needle/joint_states", self._on_joint_state, 2)
+        # A short queue (20 ms at 500 Hz): the runner interpolates across a
+        # skipped sample, so a busy machine costs resolution, not seconds of lag.
+        self.create_subscription(JointState, "/needle/joint_states", self._on_joint_state, 10)
         self._pose_pub = self.create_publisher(PoseStamped, "/needle/tip_pose", 10)
         self._wrench_pub = self.create_publisher(WrenchStamped, "/needle/tip_wrench", 10)
         self._state_pub = self.create_publisher(TissueState, "/needle/tissue_state", 10)
