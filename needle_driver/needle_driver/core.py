@@ -170,13 +170,7 @@ class DriverCore:
 
     def commanded_q(self) -> NDArray[np.float64]:
         """Joint position at the end of everything sent (m, rad): where a new trajectory starts."""
-        st = self._books["stage"].sent_position * self.profile.stage.units_per_step
-        if self.mechanism is None:
-            # Independent joints have no actuator on this rig: they stay straight.
-            return np.concatenate(([st], np.zeros(self.profile.n_revolute)))
-        phi = self._books["swim"].sent_position * self.profile.swim.units_per_step
-        theta = np.asarray(self.mechanism.joint_angles(phi), dtype=np.float64).reshape(-1)
-        return np.concatenate(([st], theta))
+        return self._q_of_steps(self.positions_steps())
 
     def reading(self, motor: str, now_s: float) -> MotorReading:
         """Steps emitted by ``now_s`` and their rate over the last 20 ms."""
@@ -346,6 +340,8 @@ class DriverCore:
                                    np.vstack((first.qd, vel[keep])), None)
 
     def _q_of_steps(self, steps: Mapping[str, int]) -> NDArray[np.float64]:
+        """Joint position (m, rad) of motor counts; independent joints have no
+        actuator on this rig, so they stay straight."""
         st = steps["stage"] * self.profile.stage.units_per_step
         if self.mechanism is None:
             return np.concatenate(([st], np.zeros(self.profile.n_revolute)))
