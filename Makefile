@@ -22,7 +22,7 @@ demo: setup
 RELIABILITY := tests/faults tests/fuzz tests/soak
 
 test: setup
-	@$(PY) -m pytest -q tests $(foreach d,$(RELIABILITY),--ignore=$(d))
+	@$(PY) -m pytest -q -rfER tests $(foreach d,$(RELIABILITY),--ignore=$(d))
 
 test-unit: setup
 	@$(PY) -m pytest -q tests --ignore=tests/integration $(foreach d,$(RELIABILITY),--ignore=$(d))
@@ -31,7 +31,7 @@ bench: setup
 	@$(PY) bench/run_all.py
 
 soak: setup
-	@$(PY) -m pytest -q $(RELIABILITY)
+	@$(PY) -m pytest -q -rfER $(RELIABILITY)
 
 fixtures: setup
 	@$(PY) tools/make_fixtures.py
