@@ -35,6 +35,7 @@ Reach asked for: a closed loop of at least 200 Hz with p99 under 10 ms;
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 import sys
@@ -229,13 +230,15 @@ def run() -> dict[str, Any]:
     from rosutil import RosGraph
 
     figures: dict[str, Any] = {}
-    with tempfile.TemporaryDirectory(prefix="bench_graph_") as tmp:
+    keep = os.environ.get("BENCH_LOG_DIR")  # keep the nodes' logs there (else a temporary directory)
+    with (contextlib.nullcontext(keep) if keep else tempfile.TemporaryDirectory(prefix="bench_graph_")) as tmp:
+        Path(tmp).mkdir(parents=True, exist_ok=True)
         with RosGraph(tmp_dir=Path(tmp)) as graph:
             figures["floor_roundtrip"] = _floor(graph)
             specs = []
             for s in graph_spec(profile="prototype", backend="sim"):
                 if s.name == "planner":
-                    s = with_params(s, control_rate_hz=200.0, replan_period_s=0.02)
+                    s = with_params(s, control_rate_hz=200.0, replan_period_s=0.005)
                 elif s.name == "tissue_sim":
                     s = with_params(s, publish_rate_hz=500.0)
                 specs.append(s)

@@ -23,8 +23,8 @@ from needle_interfaces.action import Insert
 from needle_interfaces.srv import PlanInsertion
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType, SetParametersResult
 from rclpy.action import ActionServer, CancelResponse, GoalResponse
-from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallbackGroup
-from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
+from rclpy.callback_groups import ReentrantCallbackGroup
+from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.duration import Duration
@@ -43,7 +43,7 @@ PARAMETERS: dict[str, tuple[Any, str, Any]] = {
     "profile": ("prototype", "rig profile name or YAML path (changed only while no goal runs)", None),
     "insertion_speed_mps": (0.003, "tip speed that sets default durations (m/s); thesis 3 mm/s", (1e-5, 0.02)),
     "control_rate_hz": (20.0, "monitoring and feedback rate (Hz)", (10.0, 200.0)),
-    "replan_period_s": (0.2, "closed loop: time between corrections (s)", (0.02, 5.0)),
+    "replan_period_s": (0.2, "closed loop: time between corrections (s)", (0.005, 5.0)),
     "goal_tolerance_m": (5e-4, "success radius around the target (m)", (1e-6, 0.01)),
     "stale_pose_timeout_s": (0.5, "closed loop: a tip pose older than this holds the rig (s)", (0.02, 10.0)),
     "max_hold_s": (2.0, "closed loop: holding longer than this aborts (s)", (0.1, 60.0)),
@@ -166,17 +166,23 @@ class PlannerNode(Node):
         self._estop: bool | None = None
         self.add_on_set_parameters_callback(self._on_set_parameters)
 
+        self._run_lock = threading.Lock()
+        self._goal_run: _GoalRun | None = None
         reentrant = ReentrantCallbackGroup()
-        inputs = MutuallyExclusiveCallbackGroup()
-        self.create_subscription(JointState, "/needle/motor_states", self._on_motor_states, qos_profile_sensor_data,
-                                 callback_group=inputs)
-        self.create_subscription(JointState, "/needle/joint_states", self._on_joint_state, qos_profile_sensor_data,
-                                 callback_group=inputs)
-        self.create_subscription(PoseStamped, "/needle/tip_pose", self._on_tip_pose, qos_profile_sensor_data,
-                                 callback_group=inputs)
+        # The measurements (500 Hz joint states and tip poses) arrive on a second node of this
+        # process, spun by its own single-threaded executor (see main): rclpy's
+        # MultiThreadedExecutor costs a thread-pool hand-off and wait-set rebuilds per message,
+        # which at these rates took half a core; the services and the action stay here.
+        # Its own arguments only: a launcher's "-r __node:=<name>" renames this node, not that one.
+        self.inputs = rclpy.create_node(f"{self.get_name()}_inputs", context=self.context, use_global_arguments=False)
+        self.inputs.create_subscription(JointState, "/needle/motor_states", self._on_motor_states,
+                                        qos_profile_sensor_data)
+        self.inputs.create_subscription(JointState, "/needle/joint_states", self._on_joint_state,
+                                        qos_profile_sensor_data)
+        self.inputs.create_subscription(PoseStamped, "/needle/tip_pose", self._on_tip_pose, qos_profile_sensor_data)
         # Best effort matches both reliable and best-effort publishers of the inputs.
-        self.create_subscription(DiagnosticArray, "/diagnostics", self._on_diagnostics, qos_profile_sensor_data,
-                                 callback_group=inputs)
+        self.inputs.create_subscription(DiagnosticArray, "/diagnostics", self._on_diagnostics,
+                                        qos_profile_sensor_data)
         traj_qos = QoSProfile(depth=10, reliability=QoSReliabilityPolicy.RELIABLE)
         # An offered lease no longer than the driver's requested one keeps the two
         # compatible and lets the driver trip its watchdog when this process dies.
@@ -233,6 +239,10 @@ class PlannerNode(Node):
             return
         with self._lock:
             self._tip, self._tip_ns = got[0], got[1] if got[1] > 0 else self._now_ns()
+        run = self._goal_run
+        if run is not None:
+            # A due correction is computed now, from this pose, not at the next control tick.
+            run.advance(feedback=False, only_if_due=True)
 
     def _on_diagnostics(self, msg: DiagnosticArray) -> None:
         latched = cv.estop_latched(msg)
@@ -373,6 +383,7 @@ class PlannerNode(Node):
                 return self._refuse(goal_handle, problem)
             return self._monitor(goal_handle, goal)
         finally:
+            self._goal_run = None
             with self._lock:
                 self._active = None
 
@@ -394,25 +405,18 @@ class PlannerNode(Node):
                                    duration_s=goal.duration, strategy="", config=cfg)
         epoch = self._now_ns()
         period = 1.0 / v["control_rate_hz"]
-        out = ctrl.start(self._start_observation(epoch, planner))
-        self._publish(out, epoch)
-        self._feedback(goal_handle, out)
-        next_t = (self._now_ns() - epoch) * 1e-9
-        while out.outcome is None:
-            next_t += period
-            gate.wait(max(0.0, next_t - (self._now_ns() - epoch) * 1e-9))
-            obs = self._observe(epoch)
-            if not rclpy.ok() or not goal_handle.is_active:
-                out = ctrl.abort(obs, "planner shutting down")
-            elif goal_handle.is_cancel_requested:
-                out = ctrl.cancel(obs)
-            elif self._estop:
-                out = ctrl.abort(obs, "e-stop latched during the insertion (diagnostics 'driver' estop_latched)")
-            else:
-                out = ctrl.step(obs)
-            self._publish(out, epoch)
-            if out.outcome is None:
-                self._feedback(goal_handle, out)
+        run = _GoalRun(self, goal_handle, ctrl, epoch)
+        run.begin(self._start_observation(epoch, planner))
+        self._goal_run = run
+        try:
+            next_t = (self._now_ns() - epoch) * 1e-9
+            while (out := run.out) is not None and out.outcome is None:
+                next_t += period
+                gate.wait(max(0.0, next_t - (self._now_ns() - epoch) * 1e-9))
+                run.advance(feedback=True)
+        finally:
+            self._goal_run = None
+        assert out is not None and out.outcome is not None
         o = out.outcome
         self._feedback(goal_handle, out)
         result = self._result(o.success, o.message, o.final_tip_xy_m, o.error_m, o.duration_s)
@@ -426,6 +430,48 @@ class PlannerNode(Node):
         return result
 
 
+class _GoalRun:
+    """One Insert goal in progress.
+
+    The action's execute thread advances it every control period (with
+    feedback); the inputs thread advances it as soon as a tip pose arrives and
+    a correction is due, so a correction is computed from the newest pose at
+    once. ``lock`` orders the two; ``out`` is the last step's output.
+    """
+
+    def __init__(self, node: PlannerNode, goal_handle: Any, ctrl: InsertionController, epoch_ns: int) -> None:
+        self.node, self.goal_handle, self.ctrl, self.epoch_ns = node, goal_handle, ctrl, epoch_ns
+        self.lock = threading.Lock()
+        self.out: StepOutput | None = None
+
+    def begin(self, obs: Observation) -> None:
+        with self.lock:
+            self.out = self.ctrl.start(obs)
+            self.node._publish(self.out, self.epoch_ns)
+            self.node._feedback(self.goal_handle, self.out)
+
+    def advance(self, *, feedback: bool, only_if_due: bool = False) -> None:
+        with self.lock:
+            if self.out is None or self.out.outcome is not None:
+                return
+            node, gh, ctrl = self.node, self.goal_handle, self.ctrl
+            obs = node._observe(self.epoch_ns)
+            if only_if_due and not ctrl.correction_due(obs.t_s):
+                return
+            if not rclpy.ok() or not gh.is_active:
+                out = ctrl.abort(obs, "planner shutting down")
+            elif gh.is_cancel_requested:
+                out = ctrl.cancel(obs)
+            elif node._estop:
+                out = ctrl.abort(obs, "e-stop latched during the insertion (diagnostics 'driver' estop_latched)")
+            else:
+                out = ctrl.step(obs)
+            node._publish(out, self.epoch_ns)
+            if feedback and out.outcome is None:
+                node._feedback(gh, out)
+            self.out = out
+
+
 def main(args: list[str] | None = None) -> None:
     rclpy.init(args=args)
     try:
@@ -434,16 +480,31 @@ def main(args: list[str] | None = None) -> None:
         print(f"planner: bad configuration: {exc}", flush=True)
         rclpy.try_shutdown()
         raise SystemExit(2) from None
-    executor = MultiThreadedExecutor(num_threads=4)
+    # The action's execute callback runs a whole insertion, so the node needs threads; its
+    # measurements are spun apart, on one thread (see PlannerNode.__init__).
+    executor = MultiThreadedExecutor(num_threads=3)
     executor.add_node(node)
+    inputs = SingleThreadedExecutor()
+    inputs.add_node(node.inputs)
+    spinner = threading.Thread(target=_spin_inputs, args=(inputs,), name="planner_inputs", daemon=True)
+    spinner.start()
     try:
         executor.spin()
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
         executor.shutdown()
+        inputs.shutdown()
+        node.inputs.destroy_node()
         node.destroy_node()
         rclpy.try_shutdown()
+
+
+def _spin_inputs(executor: SingleThreadedExecutor) -> None:
+    try:
+        executor.spin()
+    except ExternalShutdownException:
+        pass
 
 
 if __name__ == "__main__":

@@ -301,6 +301,15 @@ class InsertionController:
         self.phase = Phase.INSERTING
         return StepOutput(pub, self._feedback(obs), None)
 
+    def correction_due(self, t_s: float) -> bool:
+        """Closed loop and running: a step at ``t_s`` would compute a correction.
+
+        A node that steps on every tip pose (so a correction follows the pose
+        it is computed from at once) asks this first and skips the rest.
+        """
+        return (self.config.closed_loop and self.phase in (Phase.INSERTING, Phase.CORRECTING)
+                and t_s - self._last_replan >= self.config.replan_period_s)
+
     def step(self, obs: Observation) -> StepOutput:
         """Advance one control tick."""
         if self.phase == Phase.DONE or self._act is None:
