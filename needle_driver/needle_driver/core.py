@@ -562,6 +562,10 @@ class DriverCore:
                 f"dropped; holding position"]
 
     # ---------------------------------------------------------------- safety
+    def fault(self, now_s: float, *, reason: str) -> list[str]:
+        """Abort the running trajectory for ``reason`` (no latch); nothing if idle."""
+        return self._abort(now_s, reason=reason) if self._running else []
+
     def estop(self, now_s: float) -> list[str]:
         """Stop all pulses (abort the queue) and latch."""
         events = self._abort(now_s, reason="e-stop")

@@ -2,10 +2,12 @@
 
 from __future__ import annotations
 
+import time
 from dataclasses import fields
 from typing import Any
 
 import rclpy
+from rclpy.clock import Clock, ClockType
 from diagnostic_msgs.msg import DiagnosticArray
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, SetParametersResult
 from rclpy.executors import ExternalShutdownException
@@ -19,6 +21,7 @@ from std_msgs.msg import Header, String
 from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory
 
+from needle_core.clock_watch import ClockWatch
 from needle_core.errors import NeedleError
 from needle_core.profiles import load_profile
 from needle_interfaces.msg import StepPulseTrain
@@ -39,6 +42,7 @@ __all__ = ["DriverNode", "main", "PARAMETERS", "check_parameter", "TRAJECTORY_TO
 TRAJECTORY_TOPIC = "/needle/joint_trajectory"
 STREAM_PERIOD_S = 0.01
 DIAGNOSTICS_PERIOD_S = 1.0
+CLOCK_CHECK_PERIOD_S = 0.05  # steady time between checks of the ROS clock
 
 # name: (default, description, range (lo, hi) or choices)
 PARAMETERS: dict[str, tuple[Any, str, Any]] = {
@@ -156,6 +160,11 @@ class DriverNode(LifecycleNode):
         self.create_service(Trigger, "/needle/estop", self._on_estop)
         self.create_service(Trigger, "/needle/reset", self._on_reset)
         self.create_timer(DIAGNOSTICS_PERIOD_S, self._publish_diagnostics)
+        # The ROS clock checked against the host's steady clock (on which this timer runs):
+        # a /clock that jumps back aborts the motion, one that stops is reported.
+        self._clock_watch = ClockWatch()
+        self._clock_note = ""
+        self.create_timer(CLOCK_CHECK_PERIOD_S, self._check_clock, clock=Clock(clock_type=ClockType.STEADY_TIME))
 
     # ------------------------------------------------------------- parameters
     def _on_set_parameters(self, params: list[Any]) -> SetParametersResult:
@@ -377,10 +386,24 @@ class DriverNode(LifecycleNode):
             status = core.status()
             backend, profile, policy = cfg.backend, cfg.profile, cfg.limit_policy
         pulses = self._pulses_pub
-        extra = {"step_pulse_subscribers": str(pulses.get_subscription_count() if pulses is not None else 0)}
+        extra = {"step_pulse_subscribers": str(pulses.get_subscription_count() if pulses is not None else 0),
+                 "clock": self._clock_note or "ok"}
         self._diag_pub.publish(diagnostics_msg(status, stamp=self.get_clock().now().to_msg(),
                                                lifecycle_state=self._state_label(), backend=backend,
                                                profile=profile, limit_policy=policy, extra=extra))
+
+    def _check_clock(self) -> None:
+        ev = self._clock_watch.sample(self._now_s(), time.monotonic())
+        if ev is None:
+            return
+        self._clock_note = "" if ev.kind == "resumed" else ev.message
+        core = self.core
+        if ev.kind == "backwards" and core is not None:
+            aborted = core.fault(self._now_s(), reason=ev.message)
+            self._event("; ".join(aborted) if aborted else f"{ev.message}: no motion to abort", level="error")
+        else:
+            self._event(ev.message, level="info" if ev.kind == "resumed" else "warning")
+        self._publish_diagnostics()
 
     def _on_estop(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
         core = self.core

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import math
 import threading
+import time
 import traceback
 from typing import Any
 
@@ -16,15 +17,18 @@ import numpy as np
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import Point, PoseStamped
+from needle_core.clock_watch import ClockWatch
 from needle_core.errors import NeedleError
 from needle_core.planning import Planner, PlannerConfig, STRATEGIES
 from needle_core.planning.closed_loop import ControllerConfig, InsertionController, Observation, StepOutput
 from needle_interfaces.action import Insert
 from needle_interfaces.srv import PlanInsertion
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType, SetParametersResult
+from rclpy.clock import Clock, ClockType
 from rclpy.action import ActionServer, CancelResponse, GoalResponse
 from rclpy.callback_groups import ReentrantCallbackGroup
 from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor, SingleThreadedExecutor
+from rclpy.event_handler import PublisherEventCallbacks
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.duration import Duration
@@ -37,6 +41,7 @@ from . import conversions as cv
 __all__ = ["PlannerNode", "main", "PARAMETERS"]
 
 MODES = ("open_loop", "closed_loop")
+MATCH_SETTLE_S = 0.5  # a goal's first trajectory waits this long after the newest subscriber match
 
 # name: (default, description, (low, high) or choices)
 PARAMETERS: dict[str, tuple[Any, str, Any]] = {
@@ -160,6 +165,7 @@ class PlannerNode(Node):
         self._active: Any = None
         self._q: np.ndarray | None = None
         self._motor_steps: tuple[float, float] | None = None
+        self._motor_ns: int | None = None  # arrival of the last /needle/motor_states (node clock)
         self._q_ns: int | None = None
         self._tip: np.ndarray | None = None
         self._tip_ns: int | None = None
@@ -188,12 +194,23 @@ class PlannerNode(Node):
         # compatible and lets the driver trip its watchdog when this process dies.
         traj_qos.liveliness = LivelinessPolicy.AUTOMATIC
         traj_qos.liveliness_lease_duration = Duration(seconds=float(self.get_parameter("liveliness_lease_s").value))
-        self._traj_pub = self.create_publisher(JointTrajectory, "/needle/joint_trajectory", traj_qos)
+        # When a subscriber last matched (steady s): DDS matches the two sides one at a time, and a
+        # volatile reader that has not yet matched this writer drops what it sends, so a goal's
+        # first trajectory waits MATCH_SETTLE_S after the newest match (see _wait_for_consumer).
+        self._matched_at_s = -math.inf
+        self._traj_pub = self.create_publisher(
+            JointTrajectory, "/needle/joint_trajectory", traj_qos,
+            event_callbacks=PublisherEventCallbacks(matched=self._on_matched))
         self.create_service(PlanInsertion, "/needle/plan", self._on_plan, callback_group=reentrant)
         self._action = ActionServer(
             self, Insert, "/needle/insert", self._execute, callback_group=reentrant,
             goal_callback=lambda _goal: GoalResponse.ACCEPT, cancel_callback=lambda _h: CancelResponse.ACCEPT,
         )
+        # The ROS clock checked against the host's steady clock: a jump back aborts the goal,
+        # a stall is reported (see needle_core.clock_watch).
+        self._clock_watch = ClockWatch()
+        self._clock_fault: str | None = None
+        self.create_timer(0.05, self._check_clock, clock=Clock(clock_type=ClockType.STEADY_TIME))
         self.get_logger().info(f"planner ready: profile {self._planner.profile.name}, mode {values['mode']}")
 
     # ------------------------------------------------------------------ parameters
@@ -219,6 +236,20 @@ class PlannerNode(Node):
             return SetParametersResult(successful=False, reason=str(exc))
         self._values, self._planner = proposed, planner
         return SetParametersResult(successful=True)
+
+    def _check_clock(self) -> None:
+        ev = self._clock_watch.sample(self._now_ns() * 1e-9, time.monotonic())
+        if ev is None:
+            return
+        running = self._goal_run is not None
+        if ev.kind == "backwards":
+            self.get_logger().error(f"{ev.message}: " + ("the insertion is aborted" if running else "no goal running"))
+            if running:
+                self._clock_fault = ev.message
+        elif ev.kind == "stalled":
+            self.get_logger().warning(ev.message + (": the insertion waits on it" if running else ""))
+        else:
+            self.get_logger().info(ev.message)
 
     # ------------------------------------------------------------------ inputs
 
@@ -254,6 +285,7 @@ class PlannerNode(Node):
         if "stage" in counts and "swim" in counts and all(np.isfinite([counts["stage"], counts["swim"]])):
             with self._lock:
                 self._motor_steps = (float(counts["stage"]), float(counts["swim"]))
+                self._motor_ns = self._now_ns() or None
 
     def _start_observation(self, epoch_ns: int, planner: Any) -> Observation:
         """The observation a goal is planned from: the driver's commanded motor
@@ -273,6 +305,18 @@ class PlannerNode(Node):
 
             q[1:] = BarMechanism.from_profile(prof).joint_angles(steps[1] * prof.swim.units_per_step)
         return obs._replace(q=q)
+
+    def driver_silence(self, limit_s: float) -> str | None:
+        """Why the driver looks gone, or None: its /needle/motor_states, seen before, stopped."""
+        with self._lock:
+            last = self._motor_ns
+        if last is None:
+            return None
+        age = (self._now_ns() - last) * 1e-9
+        if age <= limit_s:
+            return None
+        return (f"driver lost: no /needle/motor_states for {age:.3g} s (stale_pose_timeout_s {limit_s:g} s); "
+                f"is the driver running?")
 
     def _observe(self, epoch_ns: int) -> Observation:
         now = self._now_ns()
@@ -350,13 +394,22 @@ class PlannerNode(Node):
         A trajectory published before the driver has matched the publisher is lost (reliable,
         volatile), so a goal does not start until its consumers are listening.
         """
-        deadline = self._now_ns() + int(timeout_s * 1e9)
+        deadline = time.monotonic() + timeout_s
+        while self._now_ns() <= 0:  # use_sim_time and no /clock message yet: time 0 is no time
+            if time.monotonic() > deadline:
+                return f"no /clock message after consumer_timeout_s {timeout_s:g} s (use_sim_time is true)"
+            gate.wait(0.01)
         while (have := self._traj_pub.get_subscription_count()) < count:
-            if self._now_ns() > deadline:
+            if time.monotonic() > deadline:
                 return (f"no subscriber on /needle/joint_trajectory after consumer_timeout_s {timeout_s:g} s "
                         f"({have} matched, min_trajectory_subscribers {count}; is the driver running?)")
             gate.wait(0.01)
+        gate.wait(max(0.0, self._matched_at_s + MATCH_SETTLE_S - time.monotonic()))
         return None
+
+    def _on_matched(self, info: Any) -> None:
+        if info.current_count_change > 0:
+            self._matched_at_s = time.monotonic()
 
     def _execute(self, goal_handle: Any) -> Insert.Result:
         try:
@@ -405,6 +458,7 @@ class PlannerNode(Node):
                                    duration_s=goal.duration, strategy="", config=cfg)
         epoch = self._now_ns()
         period = 1.0 / v["control_rate_hz"]
+        self._clock_fault = None
         run = _GoalRun(self, goal_handle, ctrl, epoch)
         run.begin(self._start_observation(epoch, planner))
         self._goal_run = run
@@ -464,6 +518,11 @@ class _GoalRun:
                 out = ctrl.cancel(obs)
             elif node._estop:
                 out = ctrl.abort(obs, "e-stop latched during the insertion (diagnostics 'driver' estop_latched)")
+            elif node._clock_fault is not None:
+                out = ctrl.abort(obs, node._clock_fault)
+                node._clock_fault = None
+            elif (silent := node.driver_silence(ctrl.config.stale_pose_timeout_s)) is not None:
+                out = ctrl.abort(obs, silent)
             else:
                 out = ctrl.step(obs)
             node._publish(out, self.epoch_ns)

@@ -72,7 +72,8 @@ def graph_spec(
     thrust_model: str | None = None,
     noise_sigma_m: float | None = None,
     seed: int | None = None,
-    source_lease_s: float = 0.5,
+    source_lease_s: float = 0.03,
+    liveliness_lease_s: float = 0.02,
     lead_s: float = 0.3,
 ) -> list[NodeSpec]:
     """The rig's nodes in start order. With ``backend='sim'`` the simulated
@@ -102,9 +103,10 @@ def graph_spec(
         if seed is not None:
             ts["seed"] = seed
         specs.append(NodeSpec("tissue_sim", "needle_sim", "tissue_sim", ts, ("topic:/needle/tip_pose",)))
-    # The driver watches the planner's liveliness lease (the planner offers 50 ms),
-    # so a killed planner stops the pulses within source_lease_s + the abort margin.
-    # Chunks go out lead_s ahead: 0.3 s rides out the stalls of a busy 2-core machine.
+    # The driver watches the planner's liveliness lease (the planner offers liveliness_lease_s,
+    # the driver requests source_lease_s >= it), so a killed planner stops the pulses within
+    # source_lease_s + the abort margin. Chunks go out lead_s ahead: 0.3 s rides out the stalls
+    # of a busy 2-core machine.
     specs.append(
         NodeSpec(
             "driver",
@@ -121,7 +123,10 @@ def graph_spec(
             "planner",
             # A goal waits until its trajectory has every consumer: the driver,
             # and the recorder when recording (a message before a match is lost).
-            {"profile": profile, "min_trajectory_subscribers": 2 if record else 1},
+            # Its trajectories start splice_lead_s after they are computed: no earlier than the
+            # driver's lead, or a correction (or a stop) would begin inside steps already sent.
+            {"profile": profile, "min_trajectory_subscribers": 2 if record else 1,
+             "liveliness_lease_s": liveliness_lease_s, "splice_lead_s": round(lead_s + 0.05, 6)},
             ("service:/needle/plan", "action:/needle/insert"),
         )
     )

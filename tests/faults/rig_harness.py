@@ -467,7 +467,7 @@ class Rig:
         raise AssertionError(
             f"precondition: no insertion under way after {timeout_s:g} s: executed {self.executed_positions()}; goal "
             f"{'ended: ' + repr(run.result().message) if run.done() else 'still running'}; first trajectory "
-            f"stamped {stamp} s; driver events {[e[:100] for e in self.events()][-4:]}"
+            f"stamped {stamp} s; driver events {[e[:160] for e in self.events()][:8]}"
         )
 
     def trigger(self, name: str, timeout_s: float = 5.0) -> tuple[bool, str, float]:
