@@ -210,7 +210,13 @@ class DriverCore:
         # nominal end, which can come after its last step (the final approach may
         # cross no step boundary).
         in_motion = self._running or now_s < self._t_end_s
-        if in_motion and traj.velocities is not None and np.any(np.asarray(traj.velocities)[0] != 0.0):
+        try:
+            # The structure first (names, counts, ragged rows, non-finite values): every later
+            # step may index it, and a malformed message is refused naming its field.
+            vel = as_arrays(traj, profile=self.profile)[2]
+        except NeedleError as exc:
+            return self._reject(f"rejected: {exc}")
+        if in_motion and np.any(vel[0] != 0.0):
             return self._splice(traj, now_s=now_s, start_s=start_s)
         current = self.commanded_q()
         traj = self._snap_start(traj, current, at_rest=True)

@@ -2,15 +2,18 @@
 
 from __future__ import annotations
 
+import functools
+import sys
+import threading
 import time
 from dataclasses import fields
-from typing import Any
+from typing import Any, Callable, TypeVar
 
 import rclpy
 from rclpy.clock import Clock, ClockType
 from diagnostic_msgs.msg import DiagnosticArray
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, SetParametersResult
-from rclpy.executors import ExternalShutdownException
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
 from rclpy.duration import Duration
 from rclpy.event_handler import SubscriptionEventCallbacks
@@ -43,6 +46,17 @@ TRAJECTORY_TOPIC = "/needle/joint_trajectory"
 STREAM_PERIOD_S = 0.01
 DIAGNOSTICS_PERIOD_S = 1.0
 CLOCK_CHECK_PERIOD_S = 0.05  # steady time between checks of the ROS clock
+
+_F = TypeVar("_F", bound=Callable[..., Any])
+
+
+def _locked(method: _F) -> _F:
+    """Run ``method`` holding the node's core lock (the e-stop runs on its own thread)."""
+    @functools.wraps(method)
+    def wrapper(self: "DriverNode", *args: Any, **kwargs: Any) -> Any:
+        with self._core_lock:
+            return method(self, *args, **kwargs)
+    return wrapper  # type: ignore[return-value]
 
 # name: (default, description, range (lo, hi) or choices)
 PARAMETERS: dict[str, tuple[Any, str, Any]] = {
@@ -84,7 +98,9 @@ def check_parameter(name: str, value: Any) -> str:
 
 def _descriptor(name: str) -> ParameterDescriptor:
     default, text, spec = PARAMETERS[name]
-    d = ParameterDescriptor(description=text)
+    # dynamic_typing: a value of the wrong type reaches check_parameter, whose refusal names the
+    # parameter (rclpy's own type check answers "Wrong parameter type" without saying which).
+    d = ParameterDescriptor(description=text, dynamic_typing=True)
     if isinstance(spec, tuple) and spec and isinstance(spec[0], str):
         d.additional_constraints = f"one of: {', '.join(spec)}"
     elif isinstance(spec, tuple) and isinstance(default, int):
@@ -157,7 +173,12 @@ class DriverNode(LifecycleNode):
         self._stream_timers: list[Any] = []
         self._events_pub = self.create_publisher(String, "/needle/driver_events", 50)
         self._diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
-        self.create_service(Trigger, "/needle/estop", self._on_estop)
+        # The e-stop lives on a second node of this process, spun on its own thread (see main):
+        # it must not wait behind a queue of trajectories in this node's executor. The core
+        # lock orders it with everything else that touches the core.
+        self._core_lock = threading.RLock()
+        self.safety = rclpy.create_node(f"{self.get_name()}_safety", context=self.context, use_global_arguments=False)
+        self.safety.create_service(Trigger, "/needle/estop", self._on_estop)
         self.create_service(Trigger, "/needle/reset", self._on_reset)
         self.create_timer(DIAGNOSTICS_PERIOD_S, self._publish_diagnostics)
         # The ROS clock checked against the host's steady clock (on which this timer runs):
@@ -205,6 +226,7 @@ class DriverNode(LifecycleNode):
         self._events_pub.publish(String(data=text))
 
     # ------------------------------------------------------------- lifecycle
+    @_locked
     def on_configure(self, state: LifecycleState) -> TransitionCallbackReturn:
         try:
             config = self._read_config()
@@ -259,6 +281,7 @@ class DriverNode(LifecycleNode):
                     f"soft limits {core.limits_steps} steps")
         return TransitionCallbackReturn.SUCCESS
 
+    @_locked
     def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:
         assert self.core is not None and self._config is not None
         try:
@@ -273,6 +296,7 @@ class DriverNode(LifecycleNode):
         self._event("activated: streaming")
         return super().on_activate(state)
 
+    @_locked
     def on_deactivate(self, state: LifecycleState) -> TransitionCallbackReturn:
         assert self.core is not None
         for e in self.core.stop(self._now_s()):
@@ -282,11 +306,13 @@ class DriverNode(LifecycleNode):
         self._event("deactivated: motors at rest, streaming stopped")
         return super().on_deactivate(state)
 
+    @_locked
     def on_cleanup(self, state: LifecycleState) -> TransitionCallbackReturn:
         self._release()
         self._event("cleaned up: backend released")
         return TransitionCallbackReturn.SUCCESS
 
+    @_locked
     def on_shutdown(self, state: LifecycleState) -> TransitionCallbackReturn:
         if self.core is not None:
             if self._stream_timers:
@@ -294,6 +320,7 @@ class DriverNode(LifecycleNode):
             self._release()
         return TransitionCallbackReturn.SUCCESS
 
+    @_locked
     def on_error(self, state: LifecycleState) -> TransitionCallbackReturn:
         if self.core is not None:
             self._release()
@@ -324,6 +351,7 @@ class DriverNode(LifecycleNode):
                 self._event(f"releasing the backend: {exc}", level="error")
 
     # ------------------------------------------------------------- callbacks
+    @_locked
     def _on_trajectory(self, msg: JointTrajectory) -> None:
         core = self.core
         if core is None:
@@ -346,6 +374,7 @@ class DriverNode(LifecycleNode):
         self._event(result.message, level="info" if result.accepted else "warning")
         self._publish_diagnostics()
 
+    @_locked
     def _on_liveliness(self, info: Any) -> None:
         # Only reported with a finite lease (source_lease_s > 0). The lease is the timeout
         # already: a lost publisher trips the watchdog now, not after watchdog_timeout_s more.
@@ -354,6 +383,7 @@ class DriverNode(LifecycleNode):
             for e in self.core.source_lost(self._now_s(), reason="the trajectory publisher's liveliness lease expired"):
                 self._event(e, level="warning")
 
+    @_locked
     def _on_stream(self) -> None:
         core = self.core
         if core is None:
@@ -367,6 +397,7 @@ class DriverNode(LifecycleNode):
         for e in core.tick(now):
             self._event(e)
 
+    @_locked
     def _publish_motor_states(self) -> None:
         core = self.core
         if core is None:
@@ -375,6 +406,7 @@ class DriverNode(LifecycleNode):
         t = now.nanoseconds * 1e-9
         self._motor_pub.publish(motor_states_msg({m: core.reading(m, t) for m in MOTORS}, stamp=now.to_msg()))
 
+    @_locked
     def _publish_diagnostics(self) -> None:
         core, cfg = self.core, self._config
         if core is None or cfg is None:
@@ -392,6 +424,7 @@ class DriverNode(LifecycleNode):
                                                lifecycle_state=self._state_label(), backend=backend,
                                                profile=profile, limit_policy=policy, extra=extra))
 
+    @_locked
     def _check_clock(self) -> None:
         ev = self._clock_watch.sample(self._now_s(), time.monotonic())
         if ev is None:
@@ -405,6 +438,7 @@ class DriverNode(LifecycleNode):
             self._event(ev.message, level="info" if ev.kind == "resumed" else "warning")
         self._publish_diagnostics()
 
+    @_locked
     def _on_estop(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
         core = self.core
         if core is None:
@@ -417,6 +451,7 @@ class DriverNode(LifecycleNode):
         self._publish_diagnostics()
         return response
 
+    @_locked
     def _on_reset(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
         core = self.core
         if core is None:
@@ -433,14 +468,28 @@ def main(args: list[str] | None = None) -> None:
     node = None
     try:
         node = DriverNode()
+        # Hand the interpreter between threads every 0.5 ms (Python's default is 5 ms): the
+        # e-stop thread then waits at most that long behind a busy trajectory callback.
+        sys.setswitchinterval(5e-4)
+        safety = SingleThreadedExecutor()
+        safety.add_node(node.safety)
+        threading.Thread(target=_spin_safety, args=(safety,), name="driver_safety", daemon=True).start()
         rclpy.spin(node)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
         if node is not None:
+            node.safety.destroy_node()
             node.destroy_node()
         if rclpy.ok():
             rclpy.shutdown()
+
+
+def _spin_safety(executor: SingleThreadedExecutor) -> None:
+    try:
+        executor.spin()
+    except ExternalShutdownException:
+        pass
 
 
 if __name__ == "__main__":

@@ -58,6 +58,8 @@ PARAMETERS: dict[str, tuple[Any, str, Any]] = {
     "settle_timeout_s": (3.0, "time after the planned end to reach the tolerance (s)", (0.1, 60.0)),
     "consumer_timeout_s": (3.0, "a goal waits this long for the trajectory subscribers (s)", (0.0, 60.0)),
     "min_trajectory_subscribers": (1, "matched subscribers of /needle/joint_trajectory a goal waits for", (1, 16)),
+    "trajectory_consumer": ("", "node whose /needle/joint_trajectory subscription a goal waits for, by name "
+                            "(the driver); '' = count subscribers only", None),
     "mode": ("open_loop", "default loop; a goal with closed_loop=true always runs closed loop", MODES),
     "default_strategy": ("cubic", "strategy used when a request's strategy is ''", STRATEGIES),
 }
@@ -68,18 +70,20 @@ def _descriptor(name: str) -> ParameterDescriptor:
     if isinstance(default, int) and not isinstance(default, bool):
         lo, hi = rng
         return ParameterDescriptor(
-            name=name, type=ParameterType.PARAMETER_INTEGER, description=text,
+            name=name, type=ParameterType.PARAMETER_INTEGER, description=text, dynamic_typing=True,
             integer_range=[IntegerRange(from_value=lo, to_value=hi, step=1)],
         )
     if isinstance(default, float):
         lo, hi = rng
         return ParameterDescriptor(
-            name=name, type=ParameterType.PARAMETER_DOUBLE, description=text,
+            name=name, type=ParameterType.PARAMETER_DOUBLE, description=text, dynamic_typing=True,
             floating_point_range=[FloatingPointRange(from_value=lo, to_value=hi, step=0.0)],
         )
     extra = f"one of {', '.join(rng)}" if rng else ""
+    # dynamic_typing: a value of the wrong type reaches check_parameter, whose refusal names the
+    # parameter (rclpy's own type check answers "Wrong parameter type" without saying which).
     return ParameterDescriptor(name=name, type=ParameterType.PARAMETER_STRING, description=text,
-                               additional_constraints=extra)
+                               additional_constraints=extra, dynamic_typing=True)
 
 
 def check_parameter(name: str, value: Any) -> str | None:
@@ -403,6 +407,13 @@ class PlannerNode(Node):
             if time.monotonic() > deadline:
                 return (f"no subscriber on /needle/joint_trajectory after consumer_timeout_s {timeout_s:g} s "
                         f"({have} matched, min_trajectory_subscribers {count}; is the driver running?)")
+            gate.wait(0.01)
+        consumer = str(self._values["trajectory_consumer"])
+        while consumer and not any(i.node_name == consumer
+                                   for i in self.get_subscriptions_info_by_topic("/needle/joint_trajectory")):
+            if time.monotonic() > deadline:
+                return (f"node {consumer!r} (trajectory_consumer) has no subscription on /needle/joint_trajectory "
+                        f"after consumer_timeout_s {timeout_s:g} s; is it running and active?")
             gate.wait(0.01)
         gate.wait(max(0.0, self._matched_at_s + MATCH_SETTLE_S - time.monotonic()))
         return None

@@ -125,7 +125,7 @@ def graph_spec(
             # and the recorder when recording (a message before a match is lost).
             # Its trajectories start splice_lead_s after they are computed: no earlier than the
             # driver's lead, or a correction (or a stop) would begin inside steps already sent.
-            {"profile": profile, "min_trajectory_subscribers": 2 if record else 1,
+            {"profile": profile, "min_trajectory_subscribers": 2 if record else 1, "trajectory_consumer": "driver",
              "liveliness_lease_s": liveliness_lease_s, "splice_lead_s": round(lead_s + 0.05, 6)},
             ("service:/needle/plan", "action:/needle/insert"),
         )

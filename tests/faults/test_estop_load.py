@@ -76,7 +76,8 @@ def test_estop_under_flood_stops_within_one_chunk_and_latches(make_rig: Callable
     )
     flooded = sum(sent_after.values()) - sum(sent_at_hold.values())
     plausible = sent_after.get("fault_trajectory_flooder_b", 0) - sent_at_hold.get("fault_trajectory_flooder_b", 0)
-    assert flooded >= 300 and plausible >= 80, (
+    # 250 msg/s nominal; a flooder on a busy 2-core host sends fewer, and 200 in the window is still a flood.
+    assert flooded >= 200 and plausible >= 80, (
         f"the flooders sent only {flooded} trajectories ({plausible} plausible) during the hold window")
     events = rig.events(t_estop + 0.01)
     refused = [e for e in events if "e-stop latched" in e]

@@ -20,7 +20,7 @@ import threading
 
 import rclpy
 from builtin_interfaces.msg import Duration
-from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.duration import Duration as RosDuration
 from rclpy.qos import LivelinessPolicy, QoSProfile, QoSReliabilityPolicy, qos_profile_sensor_data
@@ -108,7 +108,7 @@ def main() -> int:
     args, ros_args = ap.parse_known_args()
     rclpy.init(args=[sys.argv[0], *ros_args])
     node = Flooder(rate_hz=args.rate_hz, seed=args.seed, plausible=args.plausible, name=args.name)
-    ex = MultiThreadedExecutor(num_threads=2)
+    ex = SingleThreadedExecutor()
     ex.add_node(node)
     try:
         ex.spin()
