@@ -179,6 +179,8 @@ class Launcher:
         self.env.setdefault("AMENT_PREFIX_PATH", str(PREFIX))
         self.env.setdefault("PYTHONUNBUFFERED", "1")
         self.env.setdefault("RCUTILS_COLORIZED_OUTPUT", "0")
+        # A killed node's ghost endpoints clear after 2 s instead of 20 s (see the file).
+        self.env.setdefault("FASTDDS_DEFAULT_PROFILES_FILE", str(Path(__file__).resolve().parent / "fastdds_rig.xml"))
         self._client = client
         self._own_client = client is None
         self.out = out

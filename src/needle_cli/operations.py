@@ -12,6 +12,8 @@ from typing import Any, Callable
 
 from .rosclient import GraphError, Latest, RigClient, wait_until
 
+GOAL_SETTLE_S = 0.5  # an Insert goal waits this long after the action server is first seen
+
 __all__ = [
     "PlanOutcome",
     "InsertOutcome",
@@ -108,6 +110,10 @@ def insert(
     tissue: Latest = client.latest("/needle/tissue_state")
     ac = ActionClient(client.node, Insert, "/needle/insert")
     wait_until(ac.server_is_ready, timeout_s=15.0, what="the /needle/insert action server")
+    # This side sees the server first; a goal sent before the server has matched this new
+    # client is dropped (and a goal is not idempotent, so it is not sent twice): settle first.
+    settled = time.monotonic() + GOAL_SETTLE_S
+    wait_until(lambda: time.monotonic() >= settled, timeout_s=GOAL_SETTLE_S + 1.0, what="the action match to settle")
     feedback: list[InsertProgress] = []
 
     def fb_cb(msg: Any) -> None:

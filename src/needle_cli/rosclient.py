@@ -33,6 +33,9 @@ TOPIC_TYPES: dict[str, str] = {
 }
 
 
+RESEND_S = 0.3  # an unanswered (idempotent) service request is sent again after this long
+
+
 class GraphError(Exception):
     """The graph did not answer as expected (no service, rejected goal, ...)."""
 
@@ -104,9 +107,20 @@ class RigClient:
         client = self.node.create_client(srv_type, name)
         try:
             wait_until(client.service_is_ready, timeout_s=timeout_s, what=f"service {name}")
-            future = client.call_async(request)
-            wait_until(future.done, timeout_s=timeout_s, what=f"the response of {name}")
-            return future.result()
+            # A new client is seen by this side first: a request sent before the server has
+            # matched it is dropped. Our services are idempotent (plan, estop, reset, parameters),
+            # so an unanswered request is sent again every RESEND_S until the deadline.
+            deadline = time.monotonic() + timeout_s
+            while True:
+                future = client.call_async(request)
+                resend = min(deadline, time.monotonic() + RESEND_S)
+                wait_until(lambda: future.done() or time.monotonic() > resend, timeout_s=timeout_s + 1.0,
+                           what=f"the response of {name}")
+                if future.done():
+                    return future.result()
+                client.remove_pending_request(future)
+                if time.monotonic() >= deadline:
+                    raise GraphError(f"timed out after {timeout_s:g} s waiting for the response of {name}")
         finally:
             self.node.destroy_client(client)
 

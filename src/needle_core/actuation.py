@@ -303,8 +303,11 @@ def plan_pulses(
         tracks = to_actuator_tracks(run, profile=profile, mechanism=mech)
     else:
         factor = 1.0
-    validate_trajectory(run, check_rates=True, **common)
-    _raise_rate(tracks, profile)
+    if factor > 1.0 or policy != "reject":
+        # Under 'reject' with no slow-down the first validation already checked the rates of
+        # these very points, and factor <= 1 says the motors are within theirs.
+        validate_trajectory(run, check_rates=True, **common)
+        _raise_rate(tracks, profile)
     schedules: dict[str, StepSchedule] = {}
     widths: dict[str, float] = {}
     for name, tr in tracks.items():

@@ -75,6 +75,22 @@ JOINTS = ("insertion", "theta2", "theta3")
 NODES = ("hardware_sim", "tissue_sim", "driver", "planner")
 
 
+MATCH_SETTLE_S = 0.5
+_first_matched: dict[int, float] = {}
+
+
+def _matched_and_settled(entity: Any, matched: Callable[[], bool], *, what: str, timeout_s: float = 10.0) -> None:
+    """Wait until ``matched()`` and then until MATCH_SETTLE_S after this entity first matched.
+
+    DDS matches the two ends one at a time: that this side sees the peer does not mean the peer
+    sees this side yet, and a volatile reader (or a service) drops what arrives before it does.
+    """
+    wait_for(matched, timeout_s=timeout_s, what=what)
+    t_first = _first_matched.setdefault(id(entity), time.monotonic())
+    wait_for(lambda: time.monotonic() >= t_first + MATCH_SETTLE_S, timeout_s=MATCH_SETTLE_S + 1.0,
+             what=f"{what}: the match to settle")
+
+
 def stamp_s(t: Any) -> float:
     """builtin_interfaces Time/Duration -> s."""
     return float(t.sec) + 1e-9 * float(t.nanosec)
@@ -376,6 +392,11 @@ class Rig:
         """Start a (dead) node again from its spec and wait until it is ready, like start() does."""
         old = self.running(name)
         assert not old.alive(), f"{name} is still running"
+        # A killed node's endpoints stay on the graph until its DDS lease runs out (2 s with the
+        # launcher's profile): a readiness check against that ghost would pass and the first
+        # request go nowhere, so the new process starts once the old one is gone from the graph.
+        wait_for(lambda: name not in self.node.get_node_names(), timeout_s=25.0,
+                 what=f"the killed {name} to leave the ROS graph")
         self.launcher.nodes.remove(old)
         return self.add(old.spec)
 
@@ -422,7 +443,8 @@ class Rig:
             from rclpy.action import ActionClient
 
             self._action_client = ActionClient(self.node, Insert, "/needle/insert")
-        wait_for(self._action_client.server_is_ready, timeout_s=20.0, what="the /needle/insert action server")
+        _matched_and_settled(self._action_client, self._action_client.server_is_ready,
+                             what="the /needle/insert action server", timeout_s=20.0)
         return self._action_client
 
     def insert(self, target_xy_m: tuple[float, float] = TARGET_XY_M, *, duration_s: float = 3.0,
@@ -524,8 +546,8 @@ class Rig:
         if not hasattr(self, "_traj_pub"):
             self._traj_pub = self.node.create_publisher(JointTrajectory, "/needle/joint_trajectory",
                                                         trajectory_source_qos())
-        wait_for(lambda: self._traj_pub.get_subscription_count() > 0, timeout_s=10.0,
-                 what="the driver subscribed to /needle/joint_trajectory")
+        _matched_and_settled(self._traj_pub, lambda: self._traj_pub.get_subscription_count() > 0,
+                             what="the driver subscribed to /needle/joint_trajectory")
         self._traj_pub.publish(msg)
 
     def publish_trajectory(self, points: Iterable[tuple[Sequence[float], float]]) -> None:
