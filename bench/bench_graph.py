@@ -219,6 +219,20 @@ def _rtf(graph: Any) -> dict[str, Any]:
     return out
 
 
+SUSTAINED_REPLAN_S = 0.02  # 50 Hz corrections: what this graph keeps up with on 2 cores
+
+
+def _set_planner(graph: Any, name: str, value: float) -> None:
+    from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
+    from rcl_interfaces.srv import SetParameters
+
+    client = graph.wait_for_service(SetParameters, "/planner/set_parameters", timeout_s=10.0)
+    p = Parameter(name=name, value=ParameterValue(type=ParameterType.PARAMETER_DOUBLE, double_value=value))
+    res = graph.call(client, SetParameters.Request(parameters=[p]), timeout_s=5.0).results[0]
+    if not res.successful:
+        raise RuntimeError(f"planner refused {name} = {value}: {res.reason}")
+
+
 def run() -> dict[str, Any]:
     import os
 
@@ -238,26 +252,31 @@ def run() -> dict[str, Any]:
             specs = []
             for s in graph_spec(profile="prototype", backend="sim"):
                 if s.name == "planner":
-                    s = with_params(s, control_rate_hz=200.0, replan_period_s=0.005)
+                    s = with_params(s, control_rate_hz=200.0, replan_period_s=SUSTAINED_REPLAN_S)
                 elif s.name == "tissue_sim":
                     s = with_params(s, publish_rate_hz=500.0)
                 specs.append(s)
             rig = Rig(graph, specs=specs, log_dir=Path(tmp) / "loop_logs")
             try:
                 rig.start()
+                # The loop at a rate this graph sustains, then (from rest again) at the 200 Hz asked for.
                 figures["closed_loop"] = _closed_loop(rig)
+                rig.retract()
+                _set_planner(graph, "replan_period_s", 0.005)
+                figures["closed_loop_200hz"] = _closed_loop(rig)
             finally:
                 rig.close()
         with RosGraph(tmp_dir=Path(tmp)) as graph2:
             figures["sim_time"] = _rtf(graph2)
-    loop, floor = figures["closed_loop"], figures["floor_roundtrip"]
-    loop["e2e_p50_over_floor_p50"] = loop["e2e_p50_ms"] / floor["p50_ms"]
+    loop, floor = figures["closed_loop_200hz"], figures["floor_roundtrip"]
+    for k in ("closed_loop", "closed_loop_200hz"):
+        figures[k]["e2e_p50_over_floor_p50"] = figures[k]["e2e_p50_ms"] / floor["p50_ms"]
     rate = loop["correction_rate_hz"]
     met = (rate >= 200.0) and (loop["e2e_p99_ms"] < 10.0)
     why = []
     if not rate >= 200.0:
-        why.append(f"corrections at {rate:.1f} Hz (< 200 Hz); the planner's replan_period_s has a lower limit "
-                   f"of 0.02 s (50 Hz) and control_rate_hz an upper one of 200 Hz")
+        why.append(f"asked for 200 Hz (replan_period_s 0.005), the graph sustained {rate:.1f} Hz: each correction "
+                   f"costs the driver a re-plan of the whole remaining trajectory (bench_splice: splice_p50_ms), and the four nodes share 2 cores")
     if not loop["e2e_p99_ms"] < 10.0:
         why.append(f"e2e p99 {loop['e2e_p99_ms']:.2f} ms >= 10 ms")
     figures["reach"] = {"closed_loop_200hz_p99_10ms": met, "why_not": "; ".join(why)}

@@ -34,6 +34,7 @@ from rclpy.parameter import Parameter
 from rclpy.duration import Duration
 from rclpy.qos import LivelinessPolicy, QoSProfile, QoSReliabilityPolicy, qos_profile_sensor_data
 from sensor_msgs.msg import JointState
+from std_msgs.msg import String
 from trajectory_msgs.msg import JointTrajectory
 
 from . import conversions as cv
@@ -41,6 +42,7 @@ from . import conversions as cv
 __all__ = ["PlannerNode", "main", "PARAMETERS"]
 
 MODES = ("open_loop", "closed_loop")
+DRIVER_STOP_MARK = "queued step(s) dropped; holding position"  # the driver's event when it aborts a trajectory
 MATCH_SETTLE_S = 0.5  # a goal's first trajectory waits this long after the newest subscriber match
 
 # name: (default, description, (low, high) or choices)
@@ -55,6 +57,7 @@ PARAMETERS: dict[str, tuple[Any, str, Any]] = {
     "splice_lead_s": (0.1, "a new trajectory starts this long after it is computed (s)", (0.0, 1.0)),
     "liveliness_lease_s": (0.05, "DDS liveliness lease offered on /needle/joint_trajectory, so the driver's "
                            "watchdog sees this node die within its source_lease_s (s)", (0.005, 10.0)),
+    "driver_timeout_s": (1.0, "a goal aborts when /needle/motor_states, seen before, stop this long (s)", (0.05, 30.0)),
     "settle_timeout_s": (3.0, "time after the planned end to reach the tolerance (s)", (0.1, 60.0)),
     "consumer_timeout_s": (3.0, "a goal waits this long for the trajectory subscribers (s)", (0.0, 60.0)),
     "min_trajectory_subscribers": (1, "matched subscribers of /needle/joint_trajectory a goal waits for", (1, 16)),
@@ -190,6 +193,11 @@ class PlannerNode(Node):
         self.inputs.create_subscription(JointState, "/needle/joint_states", self._on_joint_state,
                                         qos_profile_sensor_data)
         self.inputs.create_subscription(PoseStamped, "/needle/tip_pose", self._on_tip_pose, qos_profile_sensor_data)
+        # The driver says when it stops a trajectory itself (watchdog, e-stop, clock, deactivate):
+        # the goal then ends with that reason instead of sending corrections nothing runs.
+        self._driver_stop: str | None = None
+        self.inputs.create_subscription(String, "/needle/driver_events", self._on_driver_event,
+                                        QoSProfile(depth=50, reliability=QoSReliabilityPolicy.RELIABLE))
         # Best effort matches both reliable and best-effort publishers of the inputs.
         self.inputs.create_subscription(DiagnosticArray, "/diagnostics", self._on_diagnostics,
                                         qos_profile_sensor_data)
@@ -279,6 +287,10 @@ class PlannerNode(Node):
             # A due correction is computed now, from this pose, not at the next control tick.
             run.advance(feedback=False, only_if_due=True)
 
+    def _on_driver_event(self, msg: String) -> None:
+        if DRIVER_STOP_MARK in msg.data and self._goal_run is not None:
+            self._driver_stop = msg.data
+
     def _on_diagnostics(self, msg: DiagnosticArray) -> None:
         latched = cv.estop_latched(msg)
         if latched is not None:
@@ -319,7 +331,7 @@ class PlannerNode(Node):
         age = (self._now_ns() - last) * 1e-9
         if age <= limit_s:
             return None
-        return (f"driver lost: no /needle/motor_states for {age:.3g} s (stale_pose_timeout_s {limit_s:g} s); "
+        return (f"driver lost: no /needle/motor_states for {age:.3g} s (driver_timeout_s {limit_s:g} s); "
                 f"is the driver running?")
 
     def _observe(self, epoch_ns: int) -> Observation:
@@ -469,7 +481,7 @@ class PlannerNode(Node):
                                    duration_s=goal.duration, strategy="", config=cfg)
         epoch = self._now_ns()
         period = 1.0 / v["control_rate_hz"]
-        self._clock_fault = None
+        self._clock_fault = self._driver_stop = None
         run = _GoalRun(self, goal_handle, ctrl, epoch)
         run.begin(self._start_observation(epoch, planner))
         self._goal_run = run
@@ -529,10 +541,13 @@ class _GoalRun:
                 out = ctrl.cancel(obs)
             elif node._estop:
                 out = ctrl.abort(obs, "e-stop latched during the insertion (diagnostics 'driver' estop_latched)")
+            elif node._driver_stop is not None:
+                out = ctrl.abort(obs, f"the driver stopped the motion: {node._driver_stop}")
+                node._driver_stop = None
             elif node._clock_fault is not None:
                 out = ctrl.abort(obs, node._clock_fault)
                 node._clock_fault = None
-            elif (silent := node.driver_silence(ctrl.config.stale_pose_timeout_s)) is not None:
+            elif (silent := node.driver_silence(float(node._values["driver_timeout_s"]))) is not None:
                 out = ctrl.abort(obs, silent)
             else:
                 out = ctrl.step(obs)

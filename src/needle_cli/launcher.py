@@ -72,8 +72,8 @@ def graph_spec(
     thrust_model: str | None = None,
     noise_sigma_m: float | None = None,
     seed: int | None = None,
-    source_lease_s: float = 0.03,
-    liveliness_lease_s: float = 0.02,
+    source_lease_s: float = 0.1,
+    liveliness_lease_s: float = 0.05,
     lead_s: float = 0.3,
 ) -> list[NodeSpec]:
     """The rig's nodes in start order. With ``backend='sim'`` the simulated
@@ -105,7 +105,8 @@ def graph_spec(
         specs.append(NodeSpec("tissue_sim", "needle_sim", "tissue_sim", ts, ("topic:/needle/tip_pose",)))
     # The driver watches the planner's liveliness lease (the planner offers liveliness_lease_s,
     # the driver requests source_lease_s >= it), so a killed planner stops the pulses within
-    # source_lease_s + the abort margin. Chunks go out lead_s ahead: 0.3 s rides out the stalls
+    # the offered lease + the abort margin. 50 ms: a 20 ms lease was measured to expire
+    # spuriously with the planner alive during closed-loop insertions on this 2-core machine. Chunks go out lead_s ahead: 0.3 s rides out the stalls
     # of a busy 2-core machine.
     specs.append(
         NodeSpec(

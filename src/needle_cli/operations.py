@@ -12,7 +12,7 @@ from typing import Any, Callable
 
 from .rosclient import GraphError, Latest, RigClient, wait_until
 
-GOAL_SETTLE_S = 0.5  # an Insert goal waits this long after the action server is first seen
+GOAL_SETTLE_S = 1.0  # an Insert goal waits this long after the action server is first seen
 
 __all__ = [
     "PlanOutcome",
@@ -132,7 +132,16 @@ def insert(
 
     goal = Insert.Goal(target=_point(*target_xy_m), duration=float(duration_s), closed_loop=bool(closed_loop))
     send = ac.send_goal_async(goal, feedback_callback=fb_cb)
-    wait_until(send.done, timeout_s=15.0, what="goal acceptance")
+    try:
+        wait_until(send.done, timeout_s=15.0, what="goal acceptance")
+    except GraphError:
+        # The answer may be what was lost, with the goal running: cancel every goal (a zero goal
+        # id and stamp mean all of them), so nothing moves that this command no longer follows.
+        from action_msgs.srv import CancelGoal
+
+        client.call(CancelGoal, "/needle/insert/_action/cancel_goal", CancelGoal.Request(), timeout_s=5.0)
+        raise GraphError("timed out after 15 s waiting for goal acceptance; every /needle/insert goal was "
+                         "cancelled in case only the answer was lost") from None
     handle = send.result()
     if not handle.accepted:
         raise GraphError("the planner rejected the goal (see the planner's log or `needle status`)")

@@ -75,7 +75,7 @@ JOINTS = ("insertion", "theta2", "theta3")
 NODES = ("hardware_sim", "tissue_sim", "driver", "planner")
 
 
-MATCH_SETTLE_S = 0.5
+MATCH_SETTLE_S = 1.0
 _first_matched: dict[int, float] = {}
 
 
