@@ -22,7 +22,7 @@ demo: setup
 RELIABILITY := tests/faults tests/fuzz tests/soak
 
 test: setup
-	@$(PY) -m pytest -q -rfER tests $(foreach d,$(RELIABILITY),--ignore=$(d))
+	@$(PY) -m pytest -q -rfER --durations=10 tests $(foreach d,$(RELIABILITY),--ignore=$(d))
 
 test-unit: setup
 	@$(PY) -m pytest -q tests --ignore=tests/integration $(foreach d,$(RELIABILITY),--ignore=$(d))
