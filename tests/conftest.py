@@ -1,15 +1,17 @@
-"""Shared pytest set-up: import path for tests/rosutil.py and a private ROS graph fixture."""
+"""Shared pytest set-up: import paths for tests/rosutil.py and the reliability harness
+(tests/faults/rig_harness.py), a private ROS graph fixture and the rig fixture built on it."""
 
 from __future__ import annotations
 
 import os
 import sys
 from pathlib import Path
-from typing import Iterator
+from typing import Any, Callable, Iterator
 
 import pytest
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
+sys.path.insert(0, str(Path(__file__).resolve().parent / "faults"))
 os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
 os.environ.setdefault("AMENT_PREFIX_PATH", str(Path(__file__).resolve().parents[1] / ".venv"))
 os.environ.setdefault("MPLBACKEND", "Agg")
@@ -22,6 +24,23 @@ def ros_graph(tmp_path: Path) -> Iterator[RosGraph]:
     """A private ROS graph (own domain id, LOCALHOST discovery) torn down after the test."""
     with RosGraph(tmp_dir=tmp_path) as graph:
         yield graph
+
+
+@pytest.fixture
+def make_rig(ros_graph: RosGraph) -> Iterator[Callable[..., Any]]:
+    """``make_rig(**kwargs)`` builds a ``rig_harness.Rig`` on ``ros_graph``; every rig is shut down at the end."""
+    from rig_harness import Rig
+
+    rigs: list[Rig] = []
+
+    def make(**kwargs: Any) -> Rig:
+        rig = Rig(ros_graph, **kwargs)
+        rigs.append(rig)
+        return rig
+
+    yield make
+    for rig in reversed(rigs):
+        rig.close()
 
 
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:

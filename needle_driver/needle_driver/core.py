@@ -96,6 +96,14 @@ class _MotorBook:
     steps_commanded: int = 0
 
 
+def _arrays(traj: JointTrajectoryData) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64],
+                                               NDArray[np.float64] | None]:
+    """The arrays of a trajectory ``submit`` has already checked and put in profile order."""
+    acc = None if traj.accelerations is None or len(traj.accelerations) == 0 else np.asarray(traj.accelerations)
+    return (np.asarray(traj.t_s, dtype=np.float64), np.asarray(traj.positions, dtype=np.float64),
+            np.asarray(traj.velocities, dtype=np.float64), acc)
+
+
 class DriverCore:
     """The driver's state machine, e-stop latch, watchdog and chunk streaming.
 
@@ -212,10 +220,12 @@ class DriverCore:
         in_motion = self._running or now_s < self._t_end_s
         try:
             # The structure first (names, counts, ragged rows, non-finite values): every later
-            # step may index it, and a malformed message is refused naming its field.
-            vel = as_arrays(traj, profile=self.profile)[2]
+            # step may index it, and a malformed message is refused naming its field. From here
+            # on the trajectory is in profile order as arrays (see _arrays).
+            t, pos, vel, acc = as_arrays(traj, profile=self.profile)
         except NeedleError as exc:
             return self._reject(f"rejected: {exc}")
+        traj = JointTrajectoryData(self.profile.joint_names, t, pos, vel, acc)
         if in_motion and np.any(vel[0] != 0.0):
             return self._splice(traj, now_s=now_s, start_s=start_s)
         current = self.commanded_q()
@@ -275,10 +285,7 @@ class DriverCore:
         onto it, so the step counts join without a jump; anything further off is
         left for validation to reject with its reason.
         """
-        try:
-            t, pos, vel, acc = as_arrays(traj, profile=self.profile)
-        except NeedleError:
-            return traj  # validation reports the structural problem
+        t, pos, vel, acc = _arrays(traj)
         tol = self.config.start_tolerance if self.config.start_tolerance is not None else 1e-3
         if float(np.max(np.abs(pos[0] - q_now))) > tol:
             return traj
@@ -303,9 +310,9 @@ class DriverCore:
         """
         try:
             tracks = to_actuator_tracks(traj, profile=self.profile, mechanism=self.mechanism)
-            t, pos, vel, acc = as_arrays(traj, profile=self.profile)
         except NeedleError:
-            return traj, ""
+            return traj, ""  # beyond the mechanism: validation refuses it with the reason
+        t, pos, vel, acc = _arrays(traj)
         pos = pos.copy()
         vel = vel.copy()
         notes = []
@@ -332,7 +339,7 @@ class DriverCore:
         """The part of a stamped trajectory from ``at_s`` on (its stamp already passed)."""
         from needle_core.trajectory import HermiteTrajectory
 
-        t, pos, vel, _ = as_arrays(traj, profile=self.profile)
+        t, pos, vel, _ = _arrays(traj)
         tau = at_s - start_s
         if tau <= 0.0:
             return traj

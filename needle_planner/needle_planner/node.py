@@ -482,19 +482,17 @@ class PlannerNode(Node):
         epoch = self._now_ns()
         period = 1.0 / v["control_rate_hz"]
         self._clock_fault = self._driver_stop = None
-        run = _GoalRun(self, goal_handle, ctrl, epoch)
-        run.begin(self._start_observation(epoch, planner))
+        run = _GoalRun(self, goal_handle, ctrl, epoch, self._start_observation(epoch, planner))
         self._goal_run = run
+        out = run.out
         try:
             next_t = (self._now_ns() - epoch) * 1e-9
-            while (out := run.out) is not None and out.outcome is None:
+            while (o := out.outcome) is None:
                 next_t += period
                 gate.wait(max(0.0, next_t - (self._now_ns() - epoch) * 1e-9))
-                run.advance(feedback=True)
+                out = run.advance(feedback=True)
         finally:
             self._goal_run = None
-        assert out is not None and out.outcome is not None
-        o = out.outcome
         self._feedback(goal_handle, out)
         result = self._result(o.success, o.message, o.final_tip_xy_m, o.error_m, o.duration_s)
         if o.message == "cancelled":
@@ -516,25 +514,24 @@ class _GoalRun:
     once. ``lock`` orders the two; ``out`` is the last step's output.
     """
 
-    def __init__(self, node: PlannerNode, goal_handle: Any, ctrl: InsertionController, epoch_ns: int) -> None:
+    def __init__(self, node: PlannerNode, goal_handle: Any, ctrl: InsertionController, epoch_ns: int,
+                 start: Observation) -> None:
+        """Start the insertion from ``start`` (plan, publish, first feedback)."""
         self.node, self.goal_handle, self.ctrl, self.epoch_ns = node, goal_handle, ctrl, epoch_ns
         self.lock = threading.Lock()
-        self.out: StepOutput | None = None
+        self.out: StepOutput = ctrl.start(start)
+        node._publish(self.out, epoch_ns)
+        node._feedback(goal_handle, self.out)
 
-    def begin(self, obs: Observation) -> None:
+    def advance(self, *, feedback: bool, only_if_due: bool = False) -> StepOutput:
+        """One step (unless finished, or ``only_if_due`` and no correction is due); the latest output."""
         with self.lock:
-            self.out = self.ctrl.start(obs)
-            self.node._publish(self.out, self.epoch_ns)
-            self.node._feedback(self.goal_handle, self.out)
-
-    def advance(self, *, feedback: bool, only_if_due: bool = False) -> None:
-        with self.lock:
-            if self.out is None or self.out.outcome is not None:
-                return
+            if self.out.outcome is not None:
+                return self.out
             node, gh, ctrl = self.node, self.goal_handle, self.ctrl
             obs = node._observe(self.epoch_ns)
             if only_if_due and not ctrl.correction_due(obs.t_s):
-                return
+                return self.out
             if not rclpy.ok() or not gh.is_active:
                 out = ctrl.abort(obs, "planner shutting down")
             elif gh.is_cancel_requested:
@@ -555,6 +552,7 @@ class _GoalRun:
             if feedback and out.outcome is None:
                 node._feedback(gh, out)
             self.out = out
+            return out
 
 
 def main(args: list[str] | None = None) -> None:

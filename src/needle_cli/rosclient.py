@@ -64,14 +64,16 @@ def import_type(name: str) -> Any:
 class RigClient:
     """An rclpy node in its own context, spun in a background thread."""
 
-    def __init__(self, name: str = "needle_cli", *, domain_id: int | None = None) -> None:
+    def __init__(self, name: str = "needle_cli", *, domain_id: int | None = None, signal_handlers: bool = True) -> None:
         os.environ.setdefault("AMENT_PREFIX_PATH", str(Path(__file__).resolve().parents[2] / ".venv"))
         import rclpy
         from rclpy.executors import SingleThreadedExecutor
+        from rclpy.signals import SignalHandlerOptions
 
         self._rclpy = rclpy
         self.context = rclpy.Context()
-        rclpy.init(context=self.context, domain_id=domain_id)
+        rclpy.init(context=self.context, domain_id=domain_id,
+                   signal_handler_options=SignalHandlerOptions.ALL if signal_handlers else SignalHandlerOptions.NO)
         self.node = rclpy.create_node(f"{name}_{os.getpid()}", context=self.context)
         self._executor = SingleThreadedExecutor(context=self.context)
         self._executor.add_node(self.node)

@@ -45,34 +45,30 @@ class ClockWatch:
             raise ValueError(f"stall_after_s: got {stall_after_s!r}, must be finite and > 0")
         self.backward_tolerance_s = backward_tolerance_s
         self.stall_after_s = stall_after_s
-        self._last_ros_s: float | None = None
-        self._advanced_at_s: float | None = None  # steady time of the last advance
+        # (ROS time of the last advance or jump, steady time it happened); None before any sample.
+        self._last: tuple[float, float] | None = None
         self._advanced_once = False
         self.stalled = False
 
     def sample(self, ros_s: float, steady_s: float) -> ClockEvent | None:
         """Record one reading of both clocks; the event it reveals, if any."""
-        last = self._last_ros_s
-        if last is None:
-            self._last_ros_s, self._advanced_at_s = ros_s, steady_s
+        if self._last is None:
+            self._last = (ros_s, steady_s)
             return None
-        if ros_s < last - self.backward_tolerance_s:
-            self._last_ros_s, self._advanced_at_s = ros_s, steady_s
-            back = last - ros_s
+        last_ros_s, since_s = self._last
+        if ros_s < last_ros_s - self.backward_tolerance_s:
+            self._last = (ros_s, steady_s)
+            back = last_ros_s - ros_s
             return ClockEvent("backwards", back, f"clock jumped backwards by {back:.3g} s "
-                                                 f"(from {last:.6f} s to {ros_s:.6f} s)")
-        if ros_s > last:
-            event = None
+                                                 f"(from {last_ros_s:.6f} s to {ros_s:.6f} s)")
+        still = steady_s - since_s
+        if ros_s > last_ros_s:
+            self._last = (ros_s, steady_s)
+            self._advanced_once = True
             if self.stalled:
                 self.stalled = False
-                assert self._advanced_at_s is not None
-                still = steady_s - self._advanced_at_s
-                event = ClockEvent("resumed", still, f"clock resumed after standing still for {still:.3g} s")
-            self._last_ros_s, self._advanced_at_s = ros_s, steady_s
-            self._advanced_once = True
-            return event
-        assert self._advanced_at_s is not None
-        still = steady_s - self._advanced_at_s
+                return ClockEvent("resumed", still, f"clock resumed after standing still for {still:.3g} s")
+            return None
         if self._advanced_once and not self.stalled and still > self.stall_after_s:
             self.stalled = True
             return ClockEvent("stalled", still, f"clock stalled: no advance for {still:.3g} s of steady time "

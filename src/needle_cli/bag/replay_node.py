@@ -3,16 +3,11 @@ collects the node under test's outputs, spun in a background thread."""
 
 from __future__ import annotations
 
-import os
 import threading
 import time
 from typing import Any, Callable, Mapping, Sequence
 
-import rclpy
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
-from rclpy.node import Node
-from rclpy.signals import SignalHandlerOptions
-
+from ..rosclient import RigClient
 from .recorder_node import _import_type
 from .replay_plan import ReplayPlan
 from .rosqos import adapted_qos, replay_publisher_qos
@@ -43,38 +38,21 @@ class ReplayFeeder:
     """
 
     def __init__(self, *, domain_id: int, input_types: Mapping[str, str], output_topics: Sequence[str]) -> None:
-        self._context = rclpy.Context()
-        rclpy.init(context=self._context, domain_id=domain_id, signal_handler_options=SignalHandlerOptions.NO)
-        self.node = Node(f"needle_replay_{os.getpid()}", context=self._context)
+        # The caller handles SIGINT itself (the replay stops the node under test first).
+        self._client = RigClient("needle_replay", domain_id=domain_id, signal_handlers=False)
+        self.node = self._client.node
         self._pubs = {t: self.node.create_publisher(_import_type(m), t, replay_publisher_qos()) for t, m in input_types.items()}
         self._output_topics = tuple(output_topics)
         self._subs: dict[str, Any] = {}
         self._lock = threading.Lock()
         self._got: dict[str, list[bytes]] = {t: [] for t in output_topics}
         self._types: dict[str, str] = {}
-        self._executor = SingleThreadedExecutor(context=self._context)
-        self._executor.add_node(self.node)
-        self._thread = threading.Thread(target=self._spin, daemon=True)
-        self._thread.start()
-
-    def _spin(self) -> None:
-        try:
-            self._executor.spin()
-        except ExternalShutdownException:
-            pass
-        except Exception:
-            if self._context.ok():
-                raise
 
     def __enter__(self) -> "ReplayFeeder":
         return self
 
     def __exit__(self, *exc: object) -> None:
-        self._executor.shutdown(timeout_sec=2.0)
-        self.node.destroy_node()
-        if self._context.ok():
-            self._context.shutdown()
-        self._thread.join(timeout=2.0)
+        self._client.close()
 
     # ------------------------------------------------------------------ set-up
     def wait_inputs_matched(self, *, timeout_s: float, check: Callable[[], None]) -> None:
