@@ -10,7 +10,10 @@ here from the core's plain types.
 from __future__ import annotations
 
 import math
+from array import array
 from typing import Mapping
+
+import numpy as np
 
 from builtin_interfaces.msg import Duration, Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
@@ -77,8 +80,9 @@ def chunk_to_msg(chunk: OutgoingChunk, *, stamp: Time) -> StepPulseTrain:
     m.sequence = int(chunk.sequence)
     m.last = bool(chunk.last)
     m.start_time = s_to_time(chunk.start_time_s)
-    m.step_offsets = [float(x) for x in chunk.step_offsets_s]
-    m.directions = [int(x) for x in chunk.directions]
+    # array.array of the message's own element type is taken as is (no per-element check)
+    m.step_offsets = array("d", np.ascontiguousarray(chunk.step_offsets_s, dtype=np.float64).tobytes())
+    m.directions = array("b", np.ascontiguousarray(chunk.directions, dtype=np.int8).tobytes())
     m.position_before = int(chunk.position_before)
     m.position_after = int(chunk.position_after)
     m.pulse_width = float(chunk.pulse_width_s)

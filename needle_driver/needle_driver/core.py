@@ -38,11 +38,11 @@ from needle_core.actuation import (
     JointTrajectoryData,
     PulseChunk,
     TrajectoryBounds,
-    chunk_schedule,
     plan_pulses,
     to_actuator_tracks,
 )
 from needle_core.actuation_validate import as_arrays
+from needle_core.chunking import ChunkCursor
 from needle_core.errors import NeedleError
 from needle_core.mechanism import BarMechanism
 from needle_core.profiles import RigProfile, load_profile
@@ -91,9 +91,17 @@ class _MotorBook:
     future: deque[tuple[float, int]] = field(default_factory=deque)
     recent: deque[tuple[float, int]] = field(default_factory=deque)
     last_sent_step_s: float = -math.inf
-    pending: deque[PulseChunk] = field(default_factory=deque)  # of the running trajectory
+    pending: ChunkCursor = field(default_factory=lambda: _idle_cursor())  # of the running trajectory
     sequence: int = 0
     steps_commanded: int = 0
+
+
+def _idle_cursor() -> ChunkCursor:
+    """A cursor with no chunk left (no trajectory running)."""
+    cursor = ChunkCursor(StepSchedule(np.zeros(0), np.zeros(0, dtype=np.int8), 0, 0), max_steps_per_chunk=1,
+                         max_chunk_duration_s=1.0)
+    cursor.clear()
+    return cursor
 
 
 def _arrays(traj: JointTrajectoryData) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64],
@@ -263,8 +271,8 @@ class DriverCore:
         self._t_end_s = t0 + float(plan.duration_s)
         for motor, sched in schedules.items():
             b = self._books[motor]
-            b.pending = deque(chunk_schedule(sched, max_steps_per_chunk=self.config.max_steps_per_chunk,
-                                             max_chunk_duration_s=self.config.chunk_duration_s))
+            b.pending = ChunkCursor(sched, max_steps_per_chunk=self.config.max_steps_per_chunk,
+                                    max_chunk_duration_s=self.config.chunk_duration_s)
             b.sequence = 0
         self._running = True
         self._no_source_since = None
@@ -389,22 +397,16 @@ class DriverCore:
                 traj = self._late_join(traj, start_s=float(start_s), at_s=at)
             except NeedleError as exc:
                 return self._reject(f"rejected: {exc}")
-        prefix: dict[str, tuple[list[float], list[int]]] = {}
+        prefix: dict[str, tuple[NDArray[np.float64], NDArray[np.int8]]] = {}
         at_steps: dict[str, int] = {}
         kept_sent: dict[str, int] = {}
         for motor, b in self._books.items():
             dropped = sum(d for t, d in b.future if t >= at)
-            times: list[float] = []
-            dirs: list[int] = []
-            for pc in b.pending:
-                base = self._t0_s + float(pc.start_time_s)
-                for off, d in zip(np.asarray(pc.step_offsets_s).tolist(), np.asarray(pc.directions).tolist()):
-                    if base + off < at:
-                        times.append(base + off)
-                        dirs.append(int(d))
+            # the unsent steps of the running trajectory before the splice time, on the clock
+            untaken_t, untaken_d = b.pending.untaken_before(at - self._t0_s)
             kept_sent[motor] = b.sent_position - dropped
-            prefix[motor] = (times, dirs)
-            at_steps[motor] = kept_sent[motor] + sum(dirs)
+            prefix[motor] = (untaken_t + self._t0_s, untaken_d)
+            at_steps[motor] = kept_sent[motor] + int(untaken_d.sum(dtype=np.int64))
         traj, shift_note = self._shift_to_counts(traj, at_steps)
         # No snapping here: the replacement's first point is the running
         # trajectory's state at the cut, so it lies within half a step of the
@@ -425,8 +427,8 @@ class DriverCore:
             new_t = np.zeros(0) if new is None else np.asarray(new.times_s, dtype=np.float64)
             new_d = np.zeros(0, dtype=np.int8) if new is None else np.asarray(new.directions, dtype=np.int8)
             # the joined schedule's time zero is the splice time
-            all_t = np.concatenate((np.asarray(times, dtype=np.float64) - at, new_t))
-            all_d = np.concatenate((np.asarray(dirs, dtype=np.int8), new_d)).astype(np.int8)
+            all_t = np.concatenate((times - at, new_t))
+            all_d = np.concatenate((dirs, new_d)).astype(np.int8)
             start = kept_sent[motor]
             joined[motor] = StepSchedule(all_t, all_d, start, start + int(all_d.astype(np.int64).sum()))
             # Check the junction too: include the last sent step that is kept.
@@ -459,8 +461,8 @@ class DriverCore:
         self._t_end_s = at + float(plan.duration_s)
         for motor, sched in joined.items():
             b = self._books[motor]
-            b.pending = deque(chunk_schedule(sched, max_steps_per_chunk=self.config.max_steps_per_chunk,
-                                             max_chunk_duration_s=self.config.chunk_duration_s))
+            b.pending = ChunkCursor(sched, max_steps_per_chunk=self.config.max_steps_per_chunk,
+                                    max_chunk_duration_s=self.config.chunk_duration_s)
             b.sequence = 0
         self._running = True
         self._no_source_since = None
@@ -510,8 +512,8 @@ class DriverCore:
         horizon = now_s + self.config.lead_s
         for motor in MOTORS:
             b = self._books[motor]
-            while b.pending and self._t0_s + float(b.pending[0].start_time_s) <= horizon:
-                pc = b.pending.popleft()
+            while b.pending and self._t0_s + b.pending.next_start_s <= horizon:
+                pc = b.pending.take()
                 chunk = self._outgoing(motor, pc, b)
                 try:
                     if chunk.position_before != b.sent_position:

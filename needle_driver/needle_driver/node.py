@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import functools
+import math
 import sys
 import threading
 import time
@@ -24,6 +25,7 @@ from std_msgs.msg import Header, String
 from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory
 
+from needle_core.actuation import JointTrajectoryData
 from needle_core.clock_watch import ClockWatch
 from needle_core.errors import NeedleError
 from needle_core.profiles import load_profile
@@ -46,17 +48,48 @@ TRAJECTORY_TOPIC = "/needle/joint_trajectory"
 STREAM_PERIOD_S = 0.01
 DIAGNOSTICS_PERIOD_S = 1.0
 CLOCK_CHECK_PERIOD_S = 0.05  # steady time between checks of the ROS clock
+SPLICE_NOTE_PERIOD_S = 0.1  # accepted splices reach the log and /diagnostics at most this often (s)
 
 _F = TypeVar("_F", bound=Callable[..., Any])
 
 
 def _locked(method: _F) -> _F:
-    """Run ``method`` holding the node's core lock (the e-stop runs on its own thread)."""
+    """Run ``method`` holding the node's core lock (the e-stop runs on its own thread).
+
+    An e-stop waiting for the lock goes first: a callback that has not yet taken
+    the lock waits until the e-stop is done, so under a flood of trajectories the
+    e-stop waits for at most the one callback running, not for the queue behind it
+    (Python's locks are not fair: the thread that releases one usually takes it again).
+    A thread already holding the lock (a nested call) does not wait.
+    """
     @functools.wraps(method)
     def wrapper(self: "DriverNode", *args: Any, **kwargs: Any) -> Any:
-        with self._core_lock:
-            return method(self, *args, **kwargs)
+        if not getattr(self._lock_depth, "n", 0):
+            self._no_estop_waiting.wait()
+        return _holding(self, method, args, kwargs)
     return wrapper  # type: ignore[return-value]
+
+
+def _first(method: _F) -> _F:
+    """Run ``method`` holding the core lock, ahead of every callback not yet holding it (see _locked)."""
+    @functools.wraps(method)
+    def wrapper(self: "DriverNode", *args: Any, **kwargs: Any) -> Any:
+        self._no_estop_waiting.clear()
+        try:
+            return _holding(self, method, args, kwargs)
+        finally:
+            self._no_estop_waiting.set()
+    return wrapper  # type: ignore[return-value]
+
+
+def _holding(node: "DriverNode", method: Callable[..., Any], args: tuple[Any, ...], kwargs: dict[str, Any]) -> Any:
+    with node._core_lock:
+        depth = node._lock_depth
+        depth.n = getattr(depth, "n", 0) + 1
+        try:
+            return method(node, *args, **kwargs)
+        finally:
+            depth.n -= 1
 
 # name: (default, description, range (lo, hi) or choices)
 PARAMETERS: dict[str, tuple[Any, str, Any]] = {
@@ -169,6 +202,7 @@ class DriverNode(LifecycleNode):
         self._config: DriverConfig | None = None
         self._entities: list[Any] = []
         self._alive_writers: int | None = None
+        self._lease_watch: Subscription | None = None  # on the safety node (see on_configure)
         self._pulses_pub: Any = None
         self._stream_timers: list[Any] = []
         self._events_pub = self.create_publisher(String, "/needle/driver_events", 50)
@@ -177,6 +211,10 @@ class DriverNode(LifecycleNode):
         # it must not wait behind a queue of trajectories in this node's executor. The core
         # lock orders it with everything else that touches the core.
         self._core_lock = threading.RLock()
+        self._lock_depth = threading.local()  # .n: how deep this thread holds _core_lock
+        self._no_estop_waiting = threading.Event()
+        self._no_estop_waiting.set()
+        self._last_diagnostics_s = -math.inf  # steady time (s) of the last diagnostics published
         self.safety = rclpy.create_node(f"{self.get_name()}_safety", context=self.context, use_global_arguments=False)
         self.safety.create_service(Trigger, "/needle/estop", self._on_estop)
         self.create_service(Trigger, "/needle/reset", self._on_reset)
@@ -221,6 +259,8 @@ class DriverNode(LifecycleNode):
             log.error(text)
         elif level == "warning":
             log.warning(text)
+        elif level == "splice":
+            log.info(text, throttle_duration_sec=SPLICE_NOTE_PERIOD_S)
         else:
             log.info(text)
         self._events_pub.publish(String(data=text))
@@ -274,9 +314,14 @@ class DriverNode(LifecycleNode):
         if config.source_lease_s > 0.0:
             qos.liveliness = LivelinessPolicy.AUTOMATIC
             qos.liveliness_lease_duration = Duration(seconds=config.source_lease_s)
-        self._entities.append(self.create_subscription(
-            JointTrajectory, TRAJECTORY_TOPIC, self._on_trajectory, qos,
-            event_callbacks=SubscriptionEventCallbacks(liveliness=self._on_liveliness)))
+            # The lease is watched on the safety thread, so a lost source is acted on at once,
+            # not after the trajectories queued on this node's executor. That subscription takes
+            # the messages raw (no deserialisation); the node's own one has the same lease, so
+            # both match exactly the publishers that offer one.
+            self._lease_watch = self.safety.create_subscription(
+                JointTrajectory, TRAJECTORY_TOPIC, lambda _raw: None, qos, raw=True,
+                event_callbacks=SubscriptionEventCallbacks(liveliness=self._on_liveliness))
+        self._entities.append(self.create_subscription(JointTrajectory, TRAJECTORY_TOPIC, self._on_trajectory, qos))
         self._event(f"configured: profile {profile.name}, backend {config.backend}, policy {config.limit_policy}, "
                     f"soft limits {core.limits_steps} steps")
         return TransitionCallbackReturn.SUCCESS
@@ -343,6 +388,9 @@ class DriverNode(LifecycleNode):
             else:
                 self.destroy_publisher(e)
         self._entities = []
+        if self._lease_watch is not None:
+            self.safety.destroy_subscription(self._lease_watch)
+            self._lease_watch = None
         self._pulses_pub = None
         if core is not None:
             try:
@@ -351,30 +399,38 @@ class DriverNode(LifecycleNode):
                 self._event(f"releasing the backend: {exc}", level="error")
 
     # ------------------------------------------------------------- callbacks
-    @_locked
     def _on_trajectory(self, msg: JointTrajectory) -> None:
+        # The conversion reads only the message: it runs before the core lock is taken.
+        try:
+            traj: JointTrajectoryData | str = trajectory_from_msg(msg)
+        except (ValueError, TypeError) as exc:
+            traj = f"rejected: malformed JointTrajectory ({exc})"
+        self._submit(traj, start_from_msg(msg))
+
+    @_locked
+    def _submit(self, traj: JointTrajectoryData | str, start_s: float | None) -> None:
         core = self.core
         if core is None:
             return
-        now = self._now_s()
-        try:
-            traj = trajectory_from_msg(msg)
-        except (ValueError, TypeError) as exc:
-            text = f"rejected: malformed JointTrajectory ({exc})"
-            core.note_rejection(text)
-            self._event(text, level="warning")
+        if isinstance(traj, str):
+            core.note_rejection(traj)
+            self._event(traj, level="warning")
             return
         try:
-            result = core.submit(traj, now_s=now, start_s=start_from_msg(msg))
+            result = core.submit(traj, now_s=self._now_s(), start_s=start_s)
         except Exception as exc:  # noqa: BLE001 - bad input never kills the node; a bug here is reported, not hidden
             text = f"rejected: internal error while validating ({type(exc).__name__}: {exc})"
             core.note_rejection(text)
             self._event(text, level="error")
             return
-        self._event(result.message, level="info" if result.accepted else "warning")
-        self._publish_diagnostics()
+        spliced = result.accepted and " spliced at " in result.message
+        # A closed loop splices up to hundreds of times a second: each one is on
+        # /needle/driver_events, but the log and /diagnostics get at most SPLICE_NOTE_PERIOD_S of them.
+        self._event(result.message, level="splice" if spliced else "info" if result.accepted else "warning")
+        if not spliced or time.monotonic() - self._last_diagnostics_s >= SPLICE_NOTE_PERIOD_S:
+            self._publish_diagnostics()
 
-    @_locked
+    @_first
     def _on_liveliness(self, info: Any) -> None:
         # Only reported with a finite lease (source_lease_s > 0). The lease is the timeout
         # already: a lost publisher trips the watchdog now, not after watchdog_timeout_s more.
@@ -420,6 +476,7 @@ class DriverNode(LifecycleNode):
         pulses = self._pulses_pub
         extra = {"step_pulse_subscribers": str(pulses.get_subscription_count() if pulses is not None else 0),
                  "clock": self._clock_note or "ok"}
+        self._last_diagnostics_s = time.monotonic()
         self._diag_pub.publish(diagnostics_msg(status, stamp=self.get_clock().now().to_msg(),
                                                lifecycle_state=self._state_label(), backend=backend,
                                                profile=profile, limit_policy=policy, extra=extra))
@@ -438,7 +495,7 @@ class DriverNode(LifecycleNode):
             self._event(ev.message, level="info" if ev.kind == "resumed" else "warning")
         self._publish_diagnostics()
 
-    @_locked
+    @_first
     def _on_estop(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
         core = self.core
         if core is None:

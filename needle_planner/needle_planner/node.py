@@ -44,6 +44,8 @@ __all__ = ["PlannerNode", "main", "PARAMETERS"]
 MODES = ("open_loop", "closed_loop")
 DRIVER_STOP_MARK = "queued step(s) dropped; holding position"  # the driver's event when it aborts a trajectory
 MATCH_SETTLE_S = 0.5  # a goal's first trajectory waits this long after the newest subscriber match
+WATCHDOG_MARK = "watchdog:"  # the driver's stop events that say it lost this node, not that it refused to go on
+RESUME_WAIT_S = 0.1  # after a watchdog stop, the re-plan waits this long for the motors to settle at rest (s)
 
 # name: (default, description, (low, high) or choices)
 PARAMETERS: dict[str, tuple[Any, str, Any]] = {
@@ -57,6 +59,8 @@ PARAMETERS: dict[str, tuple[Any, str, Any]] = {
     "splice_lead_s": (0.1, "a new trajectory starts this long after it is computed (s)", (0.0, 1.0)),
     "liveliness_lease_s": (0.05, "DDS liveliness lease offered on /needle/joint_trajectory, so the driver's "
                            "watchdog sees this node die within its source_lease_s (s)", (0.005, 10.0)),
+    "max_watchdog_resumes": (3, "a goal whose motion the driver's watchdog stopped while this node was alive (a "
+                             "late liveliness assertion) re-plans from rest this many times, then aborts", (0, 100)),
     "driver_timeout_s": (1.0, "a goal aborts when /needle/motor_states, seen before, stop this long (s)", (0.05, 30.0)),
     "settle_timeout_s": (3.0, "time after the planned end to reach the tolerance (s)", (0.1, 60.0)),
     "consumer_timeout_s": (3.0, "a goal waits this long for the trajectory subscribers (s)", (0.0, 60.0)),
@@ -519,9 +523,41 @@ class _GoalRun:
         """Start the insertion from ``start`` (plan, publish, first feedback)."""
         self.node, self.goal_handle, self.ctrl, self.epoch_ns = node, goal_handle, ctrl, epoch_ns
         self.lock = threading.Lock()
+        self.resumes: list[str] = []  # the watchdog stops this goal re-planned after
+        self._resume_at_s: float | None = None
         self.out: StepOutput = ctrl.start(start)
         node._publish(self.out, epoch_ns)
         node._feedback(goal_handle, self.out)
+
+    def _watchdog_stop(self, obs: Observation, event: str) -> StepOutput:
+        """The driver's watchdog lost this (living) node and stopped the motion: hold, then re-plan from rest."""
+        limit = int(self.node._values["max_watchdog_resumes"])
+        if len(self.resumes) >= limit:
+            return self.ctrl.abort(obs, f"the driver stopped the motion: {event} (max_watchdog_resumes {limit} "
+                                        f"reached)")
+        self.resumes.append(event)
+        self._resume_at_s = obs.t_s + RESUME_WAIT_S
+        self.node.get_logger().warning(f"insert goal: {event}; re-planning from rest in {RESUME_WAIT_S:g} s "
+                                       f"({len(self.resumes)} of max_watchdog_resumes {limit})")
+        return self.out
+
+    def _resume(self) -> StepOutput:
+        """A new controller to the same target from where the motors stopped (what the driver commanded)."""
+        node, old = self.node, self.ctrl
+        start = node._start_observation(self.epoch_ns, old.planner)
+        tip = old.planner.tip_xy(start.q) if start.q is not None else old.planner.tip_xy(old.planner.home_q())
+        duration = max(old.planner.default_duration(tip, old.target), old.config.min_correction_s)
+        self.ctrl = InsertionController(planner=old.planner, target_xy_m=old.target, duration_s=duration,
+                                        strategy=old.strategy, config=old.config)
+        self._resume_at_s = None
+        return self.ctrl.start(start)
+
+    def _noted(self, out: StepOutput) -> StepOutput:
+        """The outcome's message says how often the goal re-planned after a watchdog stop."""
+        if out.outcome is None or not self.resumes:
+            return out
+        note = f" (re-planned from rest after {len(self.resumes)} watchdog stop(s); first: {self.resumes[0]})"
+        return out._replace(outcome=out.outcome._replace(message=out.outcome.message + note))
 
     def advance(self, *, feedback: bool, only_if_due: bool = False) -> StepOutput:
         """One step (unless finished, or ``only_if_due`` and no correction is due); the latest output."""
@@ -539,8 +575,13 @@ class _GoalRun:
             elif node._estop:
                 out = ctrl.abort(obs, "e-stop latched during the insertion (diagnostics 'driver' estop_latched)")
             elif node._driver_stop is not None:
-                out = ctrl.abort(obs, f"the driver stopped the motion: {node._driver_stop}")
-                node._driver_stop = None
+                event, node._driver_stop = node._driver_stop, None
+                if event.startswith(WATCHDOG_MARK):
+                    out = self._watchdog_stop(obs, event)
+                else:
+                    out = ctrl.abort(obs, f"the driver stopped the motion: {event}")
+            elif self._resume_at_s is not None:
+                out = self._resume() if obs.t_s >= self._resume_at_s else self.out
             elif node._clock_fault is not None:
                 out = ctrl.abort(obs, node._clock_fault)
                 node._clock_fault = None
@@ -548,6 +589,7 @@ class _GoalRun:
                 out = ctrl.abort(obs, silent)
             else:
                 out = ctrl.step(obs)
+            out = self._noted(out)
             node._publish(out, self.epoch_ns)
             if feedback and out.outcome is None:
                 node._feedback(gh, out)

@@ -4,8 +4,8 @@ Pipeline (:func:`plan_pulses`): validate the trajectory, map it to one
 Hermite track per motor in (micro)step units, slow it down uniformly if the
 policy allows and a motor's step rate or acceleration (or a joint limit)
 demands it, solve the exact step times, check them against the driver's
-timing rules, and hand back per-motor schedules that :func:`chunk_schedule`
-cuts into ``StepPulseTrain`` messages.
+timing rules, and hand back per-motor schedules that
+:mod:`needle_core.chunking` cuts into ``StepPulseTrain`` messages.
 
 Motors
 ------
@@ -42,6 +42,7 @@ from .actuation_validate import (
     segment_extremes,
     validate_trajectory,
 )
+from .chunking import PulseChunk, chunk_schedule
 from .errors import LimitError, MechanismError, TrajectoryError
 from .mechanism import BarMechanism
 from .profiles import MotorProfile, RigProfile
@@ -66,33 +67,6 @@ __all__ = [
 ]
 
 POLICIES = ("reject", "time_scale")
-
-
-class PulseChunk(NamedTuple):
-    """One chunk of a schedule, the core of ``needle_interfaces/msg/StepPulseTrain``.
-
-    Attributes
-    ----------
-    sequence : int
-        Chunk number within the trajectory, from 0.
-    last : bool
-        The final chunk.
-    start_time_s : float
-        Time of offset 0 on the trajectory's clock (s); the first step's time.
-    step_offsets_s : ndarray, shape (m,)
-        Step times after ``start_time_s`` (s), non-decreasing.
-    directions : ndarray of int8, shape (m,)
-    position_before, position_after : int
-        Motor position (steps) before the first and after the last step.
-    """
-
-    sequence: int
-    last: bool
-    start_time_s: float
-    step_offsets_s: NDArray[np.float64]
-    directions: NDArray[np.int8]
-    position_before: int
-    position_after: int
 
 
 class PulsePlan(NamedTuple):
@@ -184,11 +158,23 @@ def time_scale_factor(tracks: Mapping[str, ActuatorTrack], *, profile: RigProfil
     so ``f = max(1, v / v_max, sqrt(a / a_max))`` over the motors.
     """
     f = 1.0
-    for name, tr in tracks.items():
+    for name, (v, a) in _peaks(tracks).items():
         m = motor_profile(profile, name)
-        v, a = track_peaks(tr)
         f = max(f, v / m.max_step_rate_hz, math.sqrt(a / m.max_accel_steps_per_s2))
     return f
+
+
+def _peaks(tracks: Mapping[str, ActuatorTrack]) -> dict[str, tuple[float, float]]:
+    """:func:`track_peaks` of every track; one pass over the segments when the tracks share their knots."""
+    items = list(tracks.items())
+    if len(items) < 2 or any(not np.array_equal(tr.t_s, items[0][1].t_s) for _, tr in items[1:]):
+        return {name: track_peaks(tr) for name, tr in items}
+    t0 = items[0][1].t_s
+    pos = np.column_stack([tr.pos_steps for _, tr in items])
+    vel = np.column_stack([tr.vel_steps_per_s for _, tr in items])
+    ext = segment_extremes(t0, pos, vel)
+    speed, accel = ext["speed"].max(axis=0), ext["accel"].max(axis=0)
+    return {name: (float(speed[k]), float(accel[k])) for k, (name, _) in enumerate(items)}
 
 
 def joint_time_scale_factor(traj: JointTrajectoryData, *, profile: RigProfile) -> float:
@@ -215,35 +201,6 @@ def scale_time(traj: JointTrajectoryData, factor: float) -> JointTrajectoryData:
         velocities=vel,
         accelerations=acc,
     )
-
-
-def chunk_schedule(schedule: StepSchedule, *, max_steps_per_chunk: int, max_chunk_duration_s: float) -> list[PulseChunk]:
-    """Cut a schedule into chunks of at most so many steps and so long a span.
-
-    A chunk starts at its first step (offset 0) and holds the following steps
-    up to ``max_steps_per_chunk`` of them whose times fall before
-    ``start + max_chunk_duration_s``. An empty schedule gives one empty, last
-    chunk so that the consumer still learns the trajectory is complete.
-    """
-    if max_steps_per_chunk < 1:
-        raise TrajectoryError(f"max_steps_per_chunk: got {max_steps_per_chunk}, expected >= 1")
-    if not (max_chunk_duration_s > 0.0):
-        raise TrajectoryError(f"max_chunk_duration_s: got {max_chunk_duration_s!r}, expected > 0 s")
-    t, d = schedule.times_s, schedule.directions
-    pos = schedule.start_position_steps
-    if t.shape[0] == 0:
-        return [PulseChunk(0, True, 0.0, np.zeros(0), np.zeros(0, dtype=np.int8), pos, pos)]
-    cum = np.concatenate(([0], np.cumsum(d.astype(np.int64))))
-    chunks: list[PulseChunk] = []
-    i = 0
-    while i < t.shape[0]:
-        j_time = int(np.searchsorted(t, t[i] + max_chunk_duration_s, side="left"))
-        j = max(i + 1, min(j_time, i + max_steps_per_chunk))
-        before = schedule.start_position_steps + int(cum[i])
-        after = schedule.start_position_steps + int(cum[j])
-        chunks.append(PulseChunk(len(chunks), j >= t.shape[0], float(t[i]), t[i:j] - t[i], d[i:j].copy(), before, after))
-        i = j
-    return chunks
 
 
 def plan_pulses(
@@ -294,7 +251,10 @@ def plan_pulses(
     t, pos, vel, acc = as_arrays(traj, profile=profile)
     run = JointTrajectoryData(profile.joint_names, t, pos, vel, acc)
     tracks = to_actuator_tracks(run, profile=profile, mechanism=mech)
-    factor = max(time_scale_factor(tracks, profile=profile), joint_time_scale_factor(run, profile=profile))
+    # Under 'reject' the validation has just checked the joints' own rates (check_rates): within them
+    # their factor is 1.
+    joint_factor = 1.0 if policy == "reject" else joint_time_scale_factor(run, profile=profile)
+    factor = max(time_scale_factor(tracks, profile=profile), joint_factor)
     if factor > 1.0 and policy == "reject":
         _raise_rate(tracks, profile)
     elif factor > 1.0:

@@ -4,6 +4,7 @@ cancel, a second goal, e-stop and a stale tip pose. Real processes over DDS."""
 from __future__ import annotations
 
 import math
+from typing import Callable
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
@@ -183,3 +184,47 @@ def test_goal_without_a_trajectory_consumer_fails_with_reason(ros_graph: RosGrap
     assert not res.success
     assert res.message.startswith("no subscriber on /needle/joint_trajectory after consumer_timeout_s 0.3 s")
     assert planner.alive()
+
+
+def _watchdog_event(ros_graph: RosGraph) -> Callable[[], None]:
+    """A publisher of the driver's watchdog stop event (the text the driver sends)."""
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+    from std_msgs.msg import String
+
+    pub = ros_graph.node.create_publisher(String, "/needle/driver_events", QoSProfile(
+        depth=10, reliability=ReliabilityPolicy.RELIABLE))
+    wait_for(lambda: pub.get_subscription_count() > 0, timeout_s=10.0, what="the planner's driver_events subscription")
+    text = ("watchdog: the trajectory publisher's liveliness lease expired: trajectory 1 stopped at t = 1.000 s, "
+            "40 queued step(s) dropped; holding position")
+    return lambda: pub.publish(String(data=text))
+
+
+def test_a_watchdog_stop_with_the_planner_alive_replans_from_rest(ros_graph: RosGraph) -> None:
+    procs, client, states, tips, trajs = _graph(ros_graph, planner={"max_watchdog_resumes": 1})
+    stop = _watchdog_event(ros_graph)
+
+    def stop_and_see_the_replan(g: Goal) -> None:
+        n = len(trajs)
+        stop()
+        # a new plan from rest follows (its first point at rest)
+        wait_for(lambda: any(max(abs(v) for v in m.points[0].velocities) == 0.0 for m in trajs[n:]), timeout_s=5.0,
+                 what="a trajectory from rest after the watchdog stop")
+        k = len(g.feedback)
+        wait_for(lambda: len(g.feedback) > k + 5, timeout_s=5.0, what="feedback after the re-plan")
+
+    g = Goal(client, _goal(0.22, 0.0005, 2.0, True))
+    wait_for(lambda: any(fb.progress > 0.2 for _, fb in g.feedback), timeout_s=10.0, what="progress")
+    stop_and_see_the_replan(g)
+    res = g.result()
+    assert res.success, res.message
+    assert "re-planned from rest after 1 watchdog stop(s)" in res.message
+    assert dist((res.final_tip.x, res.final_tip.y), (0.22, 0.0005)) < TOL
+    # a second stop is one more than max_watchdog_resumes 1 allows: the goal aborts, naming it
+    g = Goal(client, _goal(0.205, 0.0, 2.0, True))
+    wait_for(lambda: any(fb.progress > 0.2 for _, fb in g.feedback), timeout_s=10.0, what="progress")
+    stop_and_see_the_replan(g)
+    stop()
+    res = g.result()
+    assert not res.success, res.message
+    assert "the driver stopped the motion: watchdog:" in res.message and "max_watchdog_resumes 1 reached" in res.message
+    assert all(p.alive() for p in procs)
