@@ -20,7 +20,9 @@ __all__ = [
     "abort_from_msg",
     "load_from_msg",
     "joint_state_msg",
+    "fill_joint_state",
     "executed_msg",
+    "fill_executed",
     "diagnostics_msg",
 ]
 
@@ -68,9 +70,17 @@ def joint_state_msg(sample: JointSample, *, stamp: Time) -> JointState:
     """Executed joint positions (m, rad) and velocities (m/s, rad/s)."""
     js = JointState()
     js.header.stamp = stamp
+    return fill_joint_state(js, sample)
+
+
+def fill_joint_state(js: JointState, sample: JointSample) -> JointState:
+    """Write ``sample`` into ``js`` (names, positions, velocities; the header is left alone); returns ``js``.
+
+    A node publishing at a high rate reuses one message: rclpy serialises it during ``publish``.
+    """
     js.name = list(sample.names)
-    js.position = [float(x) for x in sample.position]
-    js.velocity = [float(x) for x in sample.velocity]
+    js.position = sample.position.tolist()
+    js.velocity = sample.velocity.tolist()
     return js
 
 
@@ -78,10 +88,16 @@ def executed_msg(model: HardwareModel, *, stamp: Time) -> JointState:
     """``/needle/motor_states_executed``: steps executed (position), steps/s (velocity), steps lost (effort)."""
     js = JointState()
     js.header.stamp = stamp
+    return fill_executed(js, model)
+
+
+def fill_executed(js: JointState, model: HardwareModel) -> JointState:
+    """Write the executed motor state of ``model`` into ``js`` (the header is left alone); returns ``js``."""
+    position, velocity, lost = model.executed_state()
     js.name = list(MOTORS)
-    js.position = [float(model.counters(m).executed_position) for m in MOTORS]
-    js.velocity = [model.motor_rate_steps_per_s(m) for m in MOTORS]
-    js.effort = [float(model.counters(m).lost) for m in MOTORS]
+    js.position = position
+    js.velocity = velocity
+    js.effort = lost
     return js
 
 

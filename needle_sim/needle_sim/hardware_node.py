@@ -16,6 +16,7 @@ from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy, HistoryPolicy
 from diagnostic_msgs.msg import DiagnosticArray
 from sensor_msgs.msg import JointState
+from builtin_interfaces.msg import Time
 from std_msgs.msg import Header
 
 from needle_core.errors import NeedleError
@@ -27,8 +28,8 @@ from .hardware_conversions import (
     abort_from_msg,
     chunk_from_msg,
     diagnostics_msg,
-    executed_msg,
-    joint_state_msg,
+    fill_executed,
+    fill_joint_state,
     load_from_msg,
 )
 
@@ -124,6 +125,11 @@ class HardwareSimNode(Node):
         self._joints_pub = self.create_publisher(JointState, "/needle/joint_states", 10)
         self._executed_pub = self.create_publisher(JointState, "/needle/motor_states_executed", 10)
         self._diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
+        # One message per tick topic, refilled every tick (publish serialises it at once);
+        # both headers share one stamp, as one to_msg() per tick did.
+        self._stamp = Time()
+        self._joints_msg = JointState(header=Header(stamp=self._stamp))
+        self._executed_msg = JointState(header=Header(stamp=self._stamp))
         self.create_timer(1.0 / self.config.joint_state_rate_hz, self._on_tick)
         self.create_timer(1.0 / self.config.diagnostics_rate_hz, self._publish_diagnostics)
         self.get_logger().info(
@@ -186,11 +192,11 @@ class HardwareSimNode(Node):
             )
 
     def _on_tick(self) -> None:
-        now = self.get_clock().now()
-        self.model.advance(now.nanoseconds * 1e-9)
-        stamp = now.to_msg()
-        self._joints_pub.publish(joint_state_msg(self.model.joint_sample(), stamp=stamp))
-        self._executed_pub.publish(executed_msg(self.model, stamp=stamp))
+        ns = self.get_clock().now().nanoseconds
+        self.model.advance(ns * 1e-9)
+        self._stamp.sec, self._stamp.nanosec = divmod(ns, 1_000_000_000)
+        self._joints_pub.publish(fill_joint_state(self._joints_msg, self.model.joint_sample()))
+        self._executed_pub.publish(fill_executed(self._executed_msg, self.model))
 
     def _publish_diagnostics(self) -> None:
         self._diag_pub.publish(diagnostics_msg(self.model, stamp=self.get_clock().now().to_msg(),

@@ -23,6 +23,11 @@ __all__ = [
     "tip_wrench_msg",
     "tissue_state_msg",
     "stage_load_msg",
+    "set_stamp",
+    "fill_tip_pose",
+    "fill_tip_wrench",
+    "fill_tissue_state",
+    "fill_stage_load",
 ]
 
 WORLD_FRAME = "world"
@@ -44,38 +49,56 @@ def time_to_s(t: Time) -> float:
 
 def s_to_time(t_s: float) -> Time:
     """Seconds (>= 0) to builtin_interfaces/Time."""
-    ns = int(round(t_s * 1e9))
-    return Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
+    return set_stamp(Time(), t_s)
+
+
+def set_stamp(stamp: Time, t_s: float) -> Time:
+    """Write seconds (>= 0) into ``stamp`` (builtin_interfaces/Time); returns ``stamp``."""
+    stamp.sec, stamp.nanosec = divmod(int(round(t_s * 1e9)), 1_000_000_000)
+    return stamp
 
 
 def joint_state_from_msg(msg: JointState, *, fallback_t_s: float) -> JointStateFields:
     """Names, positions and velocities; a zero stamp is replaced by ``fallback_t_s`` (receive time)."""
     t = time_to_s(msg.header.stamp)
+    # rclpy gives str names and array('d') values: tuple() already yields str and float.
     return JointStateFields(
         t_s=t if t > 0.0 else fallback_t_s,
-        names=tuple(str(n) for n in msg.name),
-        positions=tuple(float(x) for x in msg.position),
-        velocities=tuple(float(x) for x in msg.velocity),
+        names=tuple(map(str, msg.name)),
+        positions=tuple(map(float, msg.position)),
+        velocities=tuple(map(float, msg.velocity)),
     )
 
 
 def tip_pose_msg(t_s: float, pose: TipPose) -> PoseStamped:
     """Planar tip pose: position (m) in the world frame, heading as a rotation about z."""
-    msg = PoseStamped()
-    msg.header.stamp = s_to_time(t_s)
+    return fill_tip_pose(PoseStamped(), t_s, pose)
+
+
+def fill_tip_pose(msg: PoseStamped, t_s: float, pose: TipPose) -> PoseStamped:
+    """Write the tip pose into ``msg`` (every field :func:`tip_pose_msg` sets); returns ``msg``.
+
+    A node publishing at a high rate reuses one message: rclpy serialises it during ``publish``.
+    """
+    set_stamp(msg.header.stamp, t_s)
     msg.header.frame_id = WORLD_FRAME
-    msg.pose.position.x = pose.x_m
-    msg.pose.position.y = pose.y_m
-    msg.pose.position.z = 0.0
-    msg.pose.orientation.z = math.sin(0.5 * pose.heading_rad)
-    msg.pose.orientation.w = math.cos(0.5 * pose.heading_rad)
+    position, orientation = msg.pose.position, msg.pose.orientation
+    position.x = pose.x_m
+    position.y = pose.y_m
+    position.z = 0.0
+    orientation.z = math.sin(0.5 * pose.heading_rad)
+    orientation.w = math.cos(0.5 * pose.heading_rad)
     return msg
 
 
 def tip_wrench_msg(out: TissueOutput) -> WrenchStamped:
     """The tissue's resultant force on the needle (N) and its moment about the tip (N m), world frame."""
-    msg = WrenchStamped()
-    msg.header.stamp = s_to_time(out.t_s)
+    return fill_tip_wrench(WrenchStamped(), out)
+
+
+def fill_tip_wrench(msg: WrenchStamped, out: TissueOutput) -> WrenchStamped:
+    """Write the wrench into ``msg`` (every field :func:`tip_wrench_msg` sets); returns ``msg``."""
+    set_stamp(msg.header.stamp, out.t_s)
     msg.header.frame_id = WORLD_FRAME
     msg.wrench.force.x = out.wrench_xy_n[0]
     msg.wrench.force.y = out.wrench_xy_n[1]
@@ -85,8 +108,12 @@ def tip_wrench_msg(out: TissueOutput) -> WrenchStamped:
 
 def tissue_state_msg(out: TissueOutput) -> TissueState:
     """TissueState; ``puncture_time`` is NaN before the first puncture."""
-    msg = TissueState()
-    msg.header.stamp = s_to_time(out.t_s)
+    return fill_tissue_state(TissueState(), out)
+
+
+def fill_tissue_state(msg: TissueState, out: TissueOutput) -> TissueState:
+    """Write the tissue state into ``msg`` (every field :func:`tissue_state_msg` sets); returns ``msg``."""
+    set_stamp(msg.header.stamp, out.t_s)
     msg.header.frame_id = WORLD_FRAME
     msg.phase = out.phase
     msg.layer = out.layer
@@ -106,8 +133,12 @@ def tissue_state_msg(out: TissueOutput) -> TissueState:
 
 def stage_load_msg(out: TissueOutput) -> StageLoad:
     """Axial load on the forward stage (N, positive opposes insertion) at the stage velocity."""
-    msg = StageLoad()
-    msg.header.stamp = s_to_time(out.t_s)
+    return fill_stage_load(StageLoad(), out)
+
+
+def fill_stage_load(msg: StageLoad, out: TissueOutput) -> StageLoad:
+    """Write the stage load into ``msg`` (every field :func:`stage_load_msg` sets); returns ``msg``."""
+    set_stamp(msg.header.stamp, out.t_s)
     msg.force = out.stage_load_n
     msg.velocity = out.stage_velocity_mps
     return msg

@@ -26,11 +26,11 @@ from needle_core.tissue.runner import PARAMETER_RANGES, TissueNodeConfig, Tissue
 from needle_interfaces.msg import StageLoad, TissueState
 
 from .tissue_conversions import (
+    fill_stage_load,
+    fill_tip_pose,
+    fill_tip_wrench,
+    fill_tissue_state,
     joint_state_from_msg,
-    stage_load_msg,
-    tip_pose_msg,
-    tip_wrench_msg,
-    tissue_state_msg,
 )
 
 __all__ = ["TissueSimNode", "main"]
@@ -132,6 +132,11 @@ class TissueSimNode(Node):
         self._wrench_pub = self.create_publisher(WrenchStamped, "/needle/tip_wrench", 10)
         self._state_pub = self.create_publisher(TissueState, "/needle/tissue_state", 10)
         self._load_pub = self.create_publisher(StageLoad, "/needle/stage_load", 10)
+        # One message per topic, refilled at every publish (rclpy serialises it in publish()).
+        self._pose_msg = PoseStamped()
+        self._wrench_msg = WrenchStamped()
+        self._state_msg = TissueState()
+        self._load_msg = StageLoad()
         self.get_logger().info(
             f"tissue_sim: rig {self.runner.rig.name}, tissue {self.runner.tissue.name} "
             f"(surface x = {self.runner.tissue.surface_x_m:g} m), physics {self.config.rate_hz:g} Hz, "
@@ -163,10 +168,10 @@ class TissueSimNode(Node):
             return
         measured = self.runner.measure()
         if measured is not None:
-            self._pose_pub.publish(tip_pose_msg(*measured))
-        self._wrench_pub.publish(tip_wrench_msg(out))
-        self._state_pub.publish(tissue_state_msg(out))
-        self._load_pub.publish(stage_load_msg(out))
+            self._pose_pub.publish(fill_tip_pose(self._pose_msg, *measured))
+        self._wrench_pub.publish(fill_tip_wrench(self._wrench_msg, out))
+        self._state_pub.publish(fill_tissue_state(self._state_msg, out))
+        self._load_pub.publish(fill_stage_load(self._load_msg, out))
 
 
 def main(args: list[str] | None = None) -> None:

@@ -191,6 +191,7 @@ class _Motor:
     abort_at_s: float | None = None
     abort_id: int = -1
     recent: deque[tuple[float, int]] = field(default_factory=deque)
+    recent_sum: int = 0  # sum of the directions in ``recent`` (steps), kept with it
     executed_log: deque[tuple[float, int]] = field(default_factory=deque)
     after_cut: int = 0
 
@@ -214,6 +215,11 @@ class HardwareModel:
         self._backlash = BacklashState(profile.mechanism.backlash_rad)
         self.violations: dict[str, int] = {k: 0 for k in VIOLATION_KINDS}
         self.stalled = False
+        # The last joint sample and what it was computed from (positions and windowed
+        # step sums of both motors): equal inputs give an equal sample, and the
+        # backlash update is idempotent at an unchanged motor angle.
+        self._sample_key: tuple[int, int, int, int] | None = None
+        self._sample: JointSample | None = None
 
     # ---------------------------------------------------------------- input
     def set_load(self, force_n: float) -> None:
@@ -358,9 +364,10 @@ class HardwareModel:
                 m.position += d
                 m.executed += 1
                 m.recent.append((t, d))
+                m.recent_sum += d
                 m.executed_log.append((t, d))
             while m.recent and m.recent[0][0] < now_s - VELOCITY_WINDOW_S:
-                m.recent.popleft()
+                m.recent_sum -= m.recent.popleft()[1]
             while m.executed_log and m.executed_log[0][0] < now_s - _EXECUTED_MEMORY_S:
                 m.executed_log.popleft()
         del stage
@@ -372,11 +379,34 @@ class HardwareModel:
 
     def motor_rate_steps_per_s(self, motor: str) -> float:
         """Executed step rate over the last :data:`VELOCITY_WINDOW_S` (steps/s, signed)."""
-        m = self._motors[motor]
-        return float(sum(d for _, d in m.recent)) / VELOCITY_WINDOW_S
+        return float(self._motors[motor].recent_sum) / VELOCITY_WINDOW_S
+
+    def executed_state(self) -> tuple[tuple[float, float], tuple[float, float], tuple[float, float]]:
+        """Per motor, in :data:`MOTORS` order: executed position (steps), rate (steps/s), steps lost.
+
+        The values of :meth:`counters` and :meth:`motor_rate_steps_per_s`, as floats, in one call.
+        """
+        st, sw = self._motors["stage"], self._motors["swim"]
+        return (
+            (float(st.position), float(sw.position)),
+            (float(st.recent_sum) / VELOCITY_WINDOW_S, float(sw.recent_sum) / VELOCITY_WINDOW_S),
+            (float(st.lost), float(sw.lost)),
+        )
 
     def joint_sample(self) -> JointSample:
-        """Joint state from the executed motor positions, through the mechanism and its backlash."""
+        """Joint state from the executed motor positions, through the mechanism and its backlash.
+
+        The sample is recomputed only when a motor position or a windowed step count
+        changed since the last call; otherwise the last one (read-only arrays) is returned.
+        """
+        st, sw = self._motors["stage"], self._motors["swim"]
+        key = (st.position, sw.position, st.recent_sum, sw.recent_sum)
+        if key != self._sample_key or self._sample is None:
+            self._sample = self._compute_joint_sample()
+            self._sample_key = key
+        return self._sample
+
+    def _compute_joint_sample(self) -> JointSample:
         st, sw = self._motors["stage"], self._motors["swim"]
         p = self.profile
         insertion_m = st.position * p.stage.units_per_step
@@ -391,6 +421,8 @@ class HardwareModel:
         dtheta = self._mechanism.joint_angles_derivative(phi_eff) if engaged else np.zeros(p.n_revolute)
         position = np.concatenate(([insertion_m], theta))
         velocity = np.concatenate(([v_stage], dtheta * phi_dot))
+        position.setflags(write=False)
+        velocity.setflags(write=False)
         return JointSample(p.joint_names, position, velocity)
 
     @property

@@ -201,3 +201,62 @@ def test_a_late_abort_is_reported_with_the_steps_past_the_cut():
     assert hw.violations["abort_late"] == 1 and hw.counters("stage").after_cut == 3
     hw.advance(2.0)
     assert hw.counters("stage").executed_position == 7
+
+
+def _window_sum(times, dirs, now_s):
+    """Sum of the directions of the steps executed in (now - 20 ms, now] (closed form of the window)."""
+    return sum(d for t, d in zip(times, dirs) if now_s - 0.02 <= t <= now_s)
+
+
+def test_cached_joint_sample_and_executed_state_follow_every_tick():
+    # 500 Hz ticks over 300 stage steps/s and 60 swim steps/s reversing every 0.5 s, slack-free
+    # mechanism: every tick's sample (fresh or reused) equals the closed form from the step times.
+    hw = HardwareModel(profile=NO_SLACK)
+    st_t = 1.0 + np.arange(300) / 300.0
+    sw_t = 1.0 + np.arange(60) / 60.0
+    sw_d = np.where(((sw_t - 1.0) // 0.5) % 2 == 0, 1, -1)
+    hw.receive(chunk(start=1.0, offsets=st_t - 1.0), now_s=0.9)
+    hw.receive(chunk("swim", start=1.0, offsets=sw_t - 1.0, dirs=sw_d), now_s=0.9)
+    step = math.radians(1.8)
+    reused = 0
+    previous = None
+    for k in range(600):
+        now = 1.0 + k / 500.0
+        hw.advance(now)
+        s = hw.joint_sample()
+        reused += s is previous
+        previous = s
+        n_st = int((st_t <= now).sum())
+        phi = step * int(sw_d[sw_t <= now].sum())
+        th2 = GAIN * math.atan(math.sin(phi))
+        v_st = _window_sum(st_t, [1] * 300, now) / 0.02
+        v_sw = _window_sum(sw_t, sw_d, now) / 0.02
+        dth2 = GAIN * math.cos(phi) / (1.0 + math.sin(phi) ** 2)
+        np.testing.assert_allclose(s.position, [n_st * 1e-5, th2, 2 * th2], rtol=0, atol=1e-12)
+        np.testing.assert_allclose(s.velocity, [v_st * 1e-5, dth2 * v_sw * step, 2 * dth2 * v_sw * step],
+                                   rtol=1e-12, atol=1e-12)
+        pos, rate, lost = hw.executed_state()
+        assert pos == (float(n_st), float(int(sw_d[sw_t <= now].sum())))
+        assert rate == (v_st, v_sw) and lost == (0.0, 0.0)
+        assert hw.motor_rate_steps_per_s("stage") == v_st and hw.motor_rate_steps_per_s("swim") == v_sw
+    assert 0 < reused < 600  # the cache was used, and invalidated
+    with pytest.raises(ValueError):
+        s.position[0] = 1.0  # a reused sample cannot be changed under a later caller
+
+
+def test_joint_sample_velocity_decays_when_steps_stop():
+    # No new step, only time passing: the window empties and the cached sample must not survive it.
+    hw = HardwareModel(profile=NO_SLACK)
+    hw.receive(chunk(offsets=np.arange(10) * 1e-3), now_s=0.0)
+    hw.advance(1.0095)
+    assert hw.joint_sample().velocity[0] == pytest.approx(10 / 0.02 * 1e-5, abs=1e-15)
+    hw.advance(1.025)  # steps at 1.005 .. 1.009 s remain in the window (>= 1.005 s)
+    assert hw.joint_sample().velocity[0] == pytest.approx(5 / 0.02 * 1e-5, abs=1e-15)
+    hw.advance(1.1)
+    s = hw.joint_sample()
+    assert s.velocity[0] == 0.0 and s.position[0] == pytest.approx(10 * 1e-5, abs=1e-15)
+    hw.set_load(1e6)  # a stall loses forward steps: the position holds
+    hw.receive(chunk(seq=1, start=1.2, offsets=[0.0, 1e-3], before=10), now_s=1.1)
+    hw.advance(1.3)
+    assert hw.joint_sample().position[0] == pytest.approx(10 * 1e-5, abs=1e-15)
+    assert hw.executed_state()[2] == (2.0, 0.0)

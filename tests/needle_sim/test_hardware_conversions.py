@@ -4,6 +4,7 @@ abort headers, and the hardware's output messages."""
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from needle_core.motor_sim import HardwareModel
 from needle_core.profiles import load_profile
@@ -50,3 +51,28 @@ def test_load_and_output_messages():
     d = diagnostics_msg(hw, stamp=s_to_time(1.0), thrust_model="thesis_literal", last_violation="")
     kv = {k.key: k.value for k in d.status[0].values}
     assert kv["stage.thrust_n"] == "0.53" and kv["violations.total"] == "0"
+
+
+def test_reused_joint_state_messages_carry_each_tick():
+    # hardware_sim refills one JointState per topic every tick; each fill must carry that tick's values.
+    from needle_core.motor_sim import ReceivedChunk
+    from needle_sim.hardware_conversions import fill_executed, fill_joint_state, joint_state_msg
+    from sensor_msgs.msg import JointState
+
+    hw = HardwareModel(profile=PROFILE)
+    offsets = np.arange(20) * 1e-3
+    hw.receive(ReceivedChunk("stage", 1, 0, False, 1.0, offsets, np.ones(20, dtype=np.int8), 0, 20, 2e-5,
+                             PROFILE.stage.timing), now_s=0.9)
+    joints, executed = JointState(), JointState()
+    for now, n in ((1.0095, 10), (1.05, 20)):
+        hw.advance(now)
+        fill_joint_state(joints, hw.joint_sample())
+        fill_executed(executed, hw)
+        assert list(joints.name) == ["insertion", "theta2", "theta3"]
+        assert list(joints.position) == [n * 1e-5, 0.0, 0.0]
+        v = 10 / 0.02 if n == 10 else 0.0  # ten steps in the last 20 ms, then none
+        assert joints.velocity[0] == pytest.approx(v * 1e-5, abs=1e-15)
+        assert list(executed.name) == ["stage", "swim"] and list(executed.position) == [float(n), 0.0]
+        assert list(executed.velocity) == [v, 0.0] and list(executed.effort) == [0.0, 0.0]
+        assert joints == joint_state_msg(hw.joint_sample(), stamp=joints.header.stamp)
+        assert executed == executed_msg(hw, stamp=executed.header.stamp)

@@ -118,6 +118,8 @@ class TissueRunner:
         self.steps = 0
         self.rejected = 0
         self._next_publish_s = -math.inf
+        self._order_names: tuple[str, ...] | None = None
+        self._order: list[int] = []
 
     def validate(
         self, *, t_s: float, names: Sequence[str], positions: Sequence[float], velocities: Sequence[float]
@@ -126,36 +128,49 @@ class TissueRunner:
         if not math.isfinite(t_s):
             raise InputError("header.stamp", t_s, "must be a finite time")
         names = list(names)
-        unknown = [n for n in names if n not in self.names]
-        if unknown:
-            raise InputError("name", names, f"unknown joint(s) {', '.join(map(repr, unknown))}; expected {', '.join(self.names)}")
-        missing = [n for n in self.names if n not in names]
-        if missing or len(set(names)) != len(names):
-            raise InputError("name", names, f"missing or repeated joint(s) {', '.join(missing) or '(repeat)'}; expected {', '.join(self.names)}")
+        order = self._joint_order(names)
         if len(positions) != len(names):
             raise InputError("position", list(positions), f"expected {len(names)} values, one per name")
         if len(velocities) not in (0, len(names)):
             raise InputError("velocity", list(velocities), f"expected 0 or {len(names)} values")
-        order = [names.index(n) for n in self.names]
-        q = np.array([float(positions[i]) for i in order])
-        for k, v in enumerate(q):
+        q_list = [float(positions[i]) for i in order]
+        q = np.array(q_list)
+        for k, v in enumerate(q_list):
             if not math.isfinite(v):
-                raise InputError(f"position[{order[k]}] ({self.names[k]})", v, "must be finite")
+                raise InputError(f"position[{order[k]}] ({self.names[k]})", q[k], "must be finite")
         last = self.last_sample
         if last is not None and t_s < last.t_s:
             raise InputError(
                 "header.stamp", t_s, f"time went backwards by {last.t_s - t_s:.6g} s (last sample at {last.t_s:.9g} s)"
             )
         if velocities:
-            qd = np.array([float(velocities[i]) for i in order])
-            for k, v in enumerate(qd):
+            qd_list = [float(velocities[i]) for i in order]
+            qd = np.array(qd_list)
+            for k, v in enumerate(qd_list):
                 if not math.isfinite(v):
-                    raise InputError(f"velocity[{order[k]}] ({self.names[k]})", v, "must be finite")
+                    raise InputError(f"velocity[{order[k]}] ({self.names[k]})", qd[k], "must be finite")
         elif last is not None and t_s > last.t_s:
             qd = (q - last.q) / (t_s - last.t_s)
         else:
             qd = np.zeros_like(q)
         return JointSample(t_s, q, qd)
+
+    def _joint_order(self, names: list[str]) -> list[int]:
+        """Index in ``names`` of each of the rig's joints; raises InputError for unknown, missing or repeated names.
+
+        The order of the last valid list of names is kept: a publisher sends the same names every time.
+        """
+        key = tuple(names)
+        if key == self._order_names:
+            return self._order
+        unknown = [n for n in names if n not in self.names]
+        if unknown:
+            raise InputError("name", names, f"unknown joint(s) {', '.join(map(repr, unknown))}; expected {', '.join(self.names)}")
+        missing = [n for n in self.names if n not in names]
+        if missing or len(set(names)) != len(names):
+            raise InputError("name", names, f"missing or repeated joint(s) {', '.join(missing) or '(repeat)'}; expected {', '.join(self.names)}")
+        self._order_names, self._order = key, [names.index(n) for n in self.names]
+        return self._order
 
     def accept(
         self, *, t_s: float, names: Sequence[str], positions: Sequence[float], velocities: Sequence[float] = ()

@@ -110,3 +110,24 @@ def test_outputs_are_due_once_per_publish_period_of_physics_time() -> None:
             due.append(round(r.latest.t_s, 6))
     # 1 s of physics at 50 Hz: 10.00, 10.02, ..., 11.00.
     assert due == [round(10.0 + 0.02 * i, 6) for i in range(51)]
+
+
+def test_joint_order_is_rechecked_whenever_the_names_change() -> None:
+    # The runner keeps the order of the last valid names; a new list must be checked and reordered again.
+    r = TissueRunner(TissueNodeConfig())
+    r.accept(t_s=0.0, names=NAMES, positions=[0.01, 0.0, 0.0])
+    assert r.latest.tip_rigid.x_m == pytest.approx(0.21)
+    with pytest.raises(InputError) as e:
+        r.accept(t_s=0.001, names=["insertion", "theta2", "theta3", "theta2"], positions=[0.0] * 4)
+    assert e.value.field == "name" and "joint(s) (repeat);" in str(e.value)
+    with pytest.raises(InputError) as e:
+        r.accept(t_s=0.001, names=["insertion", "theta2", "bogus"], positions=[0.0, 0.0, 0.0])
+    assert str(e.value).startswith("name: got ['insertion', 'theta2', 'bogus'], unknown joint(s) 'bogus'")
+    # Reordered names: insertion 0.02 m is now the middle value.
+    r.accept(t_s=0.001, names=["theta3", "insertion", "theta2"], positions=[0.0, 0.02, 0.0])
+    assert r.latest.tip_rigid.x_m == pytest.approx(0.22)
+    r.accept(t_s=0.002, names=NAMES, positions=[0.03, 0.0, 0.0])
+    assert r.latest.tip_rigid.x_m == pytest.approx(0.23)
+    with pytest.raises(InputError) as e:
+        r.accept(t_s=0.003, names=NAMES, positions=[0.0, math.nan, 0.0])
+    assert str(e.value) == "position[1] (theta2): got np.float64(nan), must be finite"
