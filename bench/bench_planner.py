@@ -13,6 +13,14 @@ Figures (milliseconds), each with a baseline measured in the same run:
   (tests/integration/peers/echo_peer.py), and ``service.rejected_*``, the
   planner's own service answering a request it rejects at validation.
 
+* ``correction.p50_ms / p99_ms``: one closed-loop correction in-process, as
+  the planner node computes it: ``InsertionController.step`` (5 ms replan
+  period, a tip wandering 0.1 mm, as bench/bench_splice.py drives it) plus
+  ``hermite_to_msg`` of the correction (no publishing). ``step_p50_ms`` and
+  ``msg_p50_ms`` split it. Baseline: ``correction.first_plan_*``, the
+  controller's ``start`` (the first plan of the same 8 s insertion) plus its
+  message; ``correction_over_first_plan`` is the ratio of the p50s.
+
 Each entry also gives ``cpu_p50_ms`` (process CPU time per call; for the service
 the client's share only), which a loaded machine distorts less than wall time.
 
@@ -31,7 +39,7 @@ from typing import Any, Callable
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
-for p in (ROOT / "src", ROOT / "tests", ROOT / "tests" / "integration"):
+for p in (ROOT / "src", ROOT / "tests", ROOT / "tests" / "integration", ROOT / "needle_planner"):
     if str(p) not in sys.path:
         sys.path.insert(0, str(p))
 
@@ -82,6 +90,57 @@ def _inproc() -> dict[str, Any]:
     return res
 
 
+def _correction(corrections: int = 300) -> dict[str, Any]:
+    from needle_core.planning.closed_loop import ControllerConfig, InsertionController, Observation
+    from needle_planner import conversions as cv
+
+    planner = Planner(config=PlannerConfig(profile="prototype", insertion_speed_mps=0.003, default_strategy="cubic"))
+    names = planner.profile.joint_names
+    q0 = planner.home_q()
+
+    def controller() -> InsertionController:
+        return InsertionController(planner=planner, target_xy_m=np.array([0.235, 0.002]), duration_s=8.0, strategy="",
+                                   config=ControllerConfig(closed_loop=True, replan_period_s=0.005, splice_lead_s=0.35))
+
+    def message(out: Any) -> Any:
+        assert out.publish is not None
+        return cv.hermite_to_msg(names, out.publish.joints, stamp_ns=int(round(out.publish.t0_s * 1e9)))
+
+    def first_plan() -> None:
+        message(controller().start(Observation(0.0, q0, 0.0, planner.tip_xy(q0), 0.0)))
+
+    def one_run() -> tuple[list[float], list[float], list[float], list[float]]:
+        ctrl = controller()
+        ctrl.start(Observation(0.0, q0, 0.0, planner.tip_xy(q0), 0.0))
+        wall, cpu, step, msg = [], [], [], []
+        for k in range(1, corrections + 1):
+            now = 0.35 + 0.005 * k
+            q = ctrl._planned_q(now)
+            obs = Observation(now, q, now, planner.tip_xy(q) + np.array([0.0, 1e-4 * np.sin(k / 10.0)]), now)
+            c0, t0 = time.process_time(), time.perf_counter()
+            out = ctrl.step(obs)
+            t1 = time.perf_counter()
+            if out.publish is None:
+                continue
+            message(out)
+            t2 = time.perf_counter()
+            wall.append(t2 - t0)
+            cpu.append(time.process_time() - c0)
+            step.append(t1 - t0)
+            msg.append(t2 - t1)
+        return wall, cpu, step, msg
+
+    one_run()  # warm-up (imports, caches)
+    wall, cpu, step, msg = one_run()
+    res: dict[str, Any] = {"correction": _percentiles((wall, cpu)),
+                           "step_p50_ms": float(np.percentile(np.asarray(step) * 1e3, 50)),
+                           "msg_p50_ms": float(np.percentile(np.asarray(msg) * 1e3, 50)),
+                           "first_plan": _percentiles(_time(first_plan, 40))}
+    res["correction_over_first_plan"] = res["correction"]["p50_ms"] / res["first_plan"]["p50_ms"]
+    res["correction_fits_5ms"] = res["correction"]["p50_ms"] < 5.0
+    return res
+
+
 def _service() -> dict[str, Any]:
     import rclpy
     from geometry_msgs.msg import Point
@@ -129,7 +188,7 @@ def _service() -> dict[str, Any]:
 
 
 def run() -> dict[str, Any]:
-    return {"inproc": _inproc(), "service": _service()}
+    return {"inproc": _inproc(), "correction": _correction(), "service": _service()}
 
 
 if __name__ == "__main__":

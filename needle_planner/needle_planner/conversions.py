@@ -7,6 +7,7 @@ returns the other side. Times are integer nanoseconds at the edge
 
 from __future__ import annotations
 
+import array
 import math
 from typing import Sequence
 
@@ -62,20 +63,31 @@ def duration_to_s(d: Duration) -> float:
     return int(d.sec) + int(d.nanosec) * 1e-9
 
 
+def _points(ns: Sequence[int], q: array.array, qd: array.array, n: int) -> list[JointTrajectoryPoint]:
+    """Points with positions ``q[i n:(i + 1) n]``, velocities likewise, at ``ns[i]`` ns."""
+    points = []
+    for i, t_ns in enumerate(ns):
+        p = JointTrajectoryPoint()
+        p.positions = q[i * n:(i + 1) * n]
+        p.velocities = qd[i * n:(i + 1) * n]
+        d = p.time_from_start
+        d.sec, d.nanosec = divmod(t_ns, 1_000_000_000)
+        points.append(p)
+    return points
+
+
 def hermite_to_msg(names: Sequence[str], traj: HermiteTrajectory, *, stamp_ns: int, frame_id: str = FRAME_ID) -> JointTrajectory:
     """A JointTrajectory with positions and velocities at every knot, knot times from ``stamp_ns``."""
     msg = JointTrajectory()
     msg.header = Header(stamp=ns_to_time(stamp_ns), frame_id=frame_id)
     msg.joint_names = list(names)
     ns = np.rint((traj.knot_t_s - traj.knot_t_s[0]) * 1e9).astype(np.int64).tolist()
-    # Attribute-wise filling of bare messages: the keyword constructors check every element.
-    for t_ns, q, qd in zip(ns, traj.knot_q.tolist(), traj.knot_qd.tolist()):
-        p = JointTrajectoryPoint()
-        p.positions = q
-        p.velocities = qd
-        d = p.time_from_start
-        d.sec, d.nanosec = divmod(t_ns, 1_000_000_000)
-        msg.points.append(p)
+    # Every knot's values in one float64 buffer each; a point's field is a slice of it
+    # (array.array('d'), what the message stores anyway), with no per-element checks.
+    n = traj.knot_q.shape[1]
+    q = array.array("d", np.ascontiguousarray(traj.knot_q, dtype=np.float64).tobytes())
+    qd = array.array("d", np.ascontiguousarray(traj.knot_qd, dtype=np.float64).tobytes())
+    msg.points = _points(ns, q, qd, n)
     return msg
 
 

@@ -82,7 +82,7 @@ class Trajectory(Protocol):
 
 
 def _finite(arr: F64, field: str) -> F64:
-    if not np.all(np.isfinite(arr)):
+    if not np.isfinite(arr).all():
         raise TrajectoryError(f"{field}: every value must be finite, got {arr.tolist()!r}")
     return arr
 
@@ -108,16 +108,22 @@ class PiecewiseCubic:
             raise TrajectoryError(f"t_s: knot times must be strictly increasing, got {b.tolist()!r}")
         if c.ndim != 3 or c.shape[0] != b.shape[0] - 1 or c.shape[1] != 4:
             raise TrajectoryError(f"coefficients: expected shape ({b.shape[0] - 1}, 4, n), got {c.shape}")
-        self._breaks = b
-        self._coeffs = c
+        self._set_segments(b, c)
+
+    def _set_segments(self, breaks_s: F64, coeffs: F64) -> None:
+        """Store already validated breakpoints (K,) and coefficients (K - 1, 4, n)."""
+        self._breaks = breaks_s
+        self._coeffs = coeffs
+        self._t0_s = float(breaks_s[0])
+        self._tf_s = float(breaks_s[-1])
 
     @property
     def t0_s(self) -> float:
-        return float(self._breaks[0])
+        return self._t0_s
 
     @property
     def tf_s(self) -> float:
-        return float(self._breaks[-1])
+        return self._tf_s
 
     @property
     def n_joints(self) -> int:
@@ -130,22 +136,41 @@ class PiecewiseCubic:
     def sample(self, t_s: ArrayLike) -> TrajSample:
         """Positions, velocities and accelerations at ``t_s`` (scalar or shape (T,))."""
         t = np.asarray(t_s, dtype=np.float64)
-        scalar = t.ndim == 0
         t1 = _finite(t.reshape(-1), "t_s")
+        if t.ndim == 0:
+            return self._sample_one(float(t1[0]))
+        if t1.shape[0] == 1:
+            one = self._sample_one(float(t1[0]))
+            return TrajSample(one.q[None, :], one.qd[None, :], one.qdd[None, :])
         b, c = self._breaks, self._coeffs
-        tc = np.clip(t1, b[0], b[-1])
-        seg = np.clip(np.searchsorted(b, tc, side="right") - 1, 0, b.shape[0] - 2)
+        tc = np.minimum(np.maximum(t1, self._t0_s), self._tf_s)
+        seg = np.searchsorted(b, tc, side="right") - 1
+        np.minimum(seg, b.shape[0] - 2, out=seg)
+        np.maximum(seg, 0, out=seg)
         tau = (tc - b[seg])[:, None]
-        a0, a1, a2, a3 = (c[seg, j, :] for j in range(4))
+        cs = c[seg]
+        a0, a1, a2, a3 = cs[:, 0, :], cs[:, 1, :], cs[:, 2, :], cs[:, 3, :]
         q = a0 + tau * (a1 + tau * (a2 + tau * a3))
         qd = a1 + tau * (2.0 * a2 + 3.0 * tau * a3)
         qdd = 2.0 * a2 + 6.0 * tau * a3
-        outside = ((t1 < b[0]) | (t1 > b[-1]))[:, None]
-        qd = np.where(outside, 0.0, qd)
-        qdd = np.where(outside, 0.0, qdd)
-        if scalar:
-            return TrajSample(q[0], qd[0], qdd[0])
+        outside = (t1 < self._t0_s) | (t1 > self._tf_s)
+        if outside.any():
+            qd[outside] = 0.0
+            qdd[outside] = 0.0
         return TrajSample(q, qd, qdd)
+
+    def _sample_one(self, t_s: float) -> TrajSample:
+        """``sample`` at one finite time: the same arithmetic on one segment's row."""
+        b = self._breaks
+        tc = min(max(t_s, self._t0_s), self._tf_s)
+        seg = min(max(int(np.searchsorted(b, tc, side="right")) - 1, 0), b.shape[0] - 2)
+        tau = tc - float(b[seg])
+        a0, a1, a2, a3 = self._coeffs[seg]
+        q = a0 + tau * (a1 + tau * (a2 + tau * a3))
+        if t_s < self._t0_s or t_s > self._tf_s:
+            zero = np.zeros_like(a0)
+            return TrajSample(q, zero, zero.copy())
+        return TrajSample(q, a1 + tau * (2.0 * a2 + 3.0 * tau * a3), 2.0 * a2 + 6.0 * tau * a3)
 
 
 @dataclass(frozen=True)
@@ -268,16 +293,34 @@ class HermiteTrajectory(PiecewiseCubic):
         va = _finite(np.atleast_2d(np.asarray(qd, dtype=np.float64)), "qd")
         if qa.shape != va.shape or qa.shape[0] != t.shape[0]:
             raise TrajectoryError(f"q/qd: shapes {qa.shape}/{va.shape} do not match {t.shape[0]} knot times")
-        if t.shape[0] < 2 or np.any(np.diff(t) <= 0.0):
+        h = (t[1:] - t[:-1])[:, None]
+        if t.shape[0] < 2 or (h <= 0.0).any():
             raise TrajectoryError(f"t_s: need >= 2 strictly increasing times, got {t.tolist()!r}")
-        h = np.diff(t)[:, None]
-        p0, p1, v0, v1 = qa[:-1], qa[1:], va[:-1], va[1:]
-        a2 = (3.0 * (p1 - p0) / h - 2.0 * v0 - v1) / h
-        a3 = (2.0 * (p0 - p1) / h + v0 + v1) / (h * h)
-        super().__init__(t, np.stack((p0, v0, a2, a3), axis=1))
+        # The knots passed every check PiecewiseCubic makes of breakpoints; only the coefficients remain.
+        self._set_segments(t, _finite(_hermite_coefficients(h, qa, va), "coefficients"))
         self.knot_t_s = t
         self.knot_q = qa
         self.knot_qd = va
+
+    def with_first_knot(self, q: ArrayLike, qd: ArrayLike) -> "HermiteTrajectory":
+        """The same knots with the first one's position and velocity replaced.
+
+        Equal to ``HermiteTrajectory(knot_t_s, q', qd')`` with row 0 of the knot
+        arrays replaced; only the first segment's polynomial is recomputed (the
+        others depend on their own end knots alone).
+        """
+        t = self.knot_t_s
+        qa = self.knot_q.copy()
+        va = self.knot_qd.copy()
+        qa[0], va[0] = q, qd
+        c = self._coeffs.copy()
+        c[:1] = _hermite_coefficients((t[1:2] - t[:1])[:, None], qa[:2], va[:2])
+        if not (np.isfinite(qa[0]).all() and np.isfinite(va[0]).all() and np.isfinite(c[0]).all()):
+            return HermiteTrajectory(t, qa, va)  # raises exactly as the constructor does
+        out = HermiteTrajectory.__new__(HermiteTrajectory)
+        out._set_segments(t, c)
+        out.knot_t_s, out.knot_q, out.knot_qd = self.knot_t_s, qa, va
+        return out
 
     @classmethod
     def from_samples(cls, traj: Trajectory, t_s: ArrayLike) -> "HermiteTrajectory":
@@ -285,6 +328,21 @@ class HermiteTrajectory(PiecewiseCubic):
         t = np.asarray(t_s, dtype=np.float64).reshape(-1)
         s = traj.sample(t)
         return cls(t, s.q, s.qd)
+
+
+def _hermite_coefficients(h: F64, q: F64, qd: F64) -> F64:
+    """Local-time coefficients (K - 1, 4, n) of the cubic Hermite segments through the knots.
+
+    ``h`` is the segment durations, shape (K - 1, 1); ``q``, ``qd`` the knot
+    positions and velocities, shape (K, n).
+    """
+    p0, p1, v0, v1 = q[:-1], q[1:], qd[:-1], qd[1:]
+    c = np.empty((h.shape[0], 4, q.shape[1]))
+    c[:, 0, :] = p0
+    c[:, 1, :] = v0
+    c[:, 2, :] = (3.0 * (p1 - p0) / h - 2.0 * v0 - v1) / h
+    c[:, 3, :] = (2.0 * (p0 - p1) / h + v0 + v1) / (h * h)
+    return c
 
 
 def splice(old: Trajectory, new: Trajectory, *, t_splice_s: float) -> HermiteTrajectory:
@@ -310,14 +368,14 @@ def splice(old: Trajectory, new: Trajectory, *, t_splice_s: float) -> HermiteTra
     if old.n_joints != new.n_joints:
         raise TrajectoryError(f"splice: joint counts differ ({old.n_joints} vs {new.n_joints})")
     ts = float(np.clip(t_splice_s, old.t0_s, old.tf_s))
-    ob, _ = old.segment_coefficients()
+    ob, oc = old.segment_coefficients()
     nb, _ = new.segment_coefficients()
     nb = _knot_times(new, nb)
     before = ob[ob < ts]
     after = nb[nb > ts]
     if after.size == 0:
         raise TrajectoryError(f"splice: new trajectory ends at {new.tf_s} s, not after t_splice_s={ts} s")
-    so = old.sample(np.concatenate((before, [ts])))
+    so = _sample_at_breaks(old, oc, before, ts)
     sn = new.sample(after)
     return HermiteTrajectory(
         np.concatenate((before, [ts], after)),
@@ -328,6 +386,21 @@ def splice(old: Trajectory, new: Trajectory, *, t_splice_s: float) -> HermiteTra
 
 def _knot_times(traj: Trajectory, breaks: F64) -> F64:
     return traj.knot_t_s if isinstance(traj, HermiteTrajectory) else breaks
+
+
+def _sample_at_breaks(traj: Trajectory, coeffs: F64, before: F64, t_s: float) -> TrajSample:
+    """``traj.sample`` at ``before`` (its first breakpoints, in order), then at ``t_s``.
+
+    At a breakpoint of a ``PiecewiseCubic`` (other than its last) the local
+    time is zero, so the sample is that segment's a0 (position), a1 (velocity)
+    and 2 a2 (acceleration): read them instead of evaluating the polynomials.
+    """
+    if not isinstance(traj, PiecewiseCubic):
+        return traj.sample(np.concatenate((before, [t_s])))
+    at = traj.sample(np.array([t_s]))
+    k = before.size
+    return TrajSample(np.vstack((coeffs[:k, 0, :], at.q)), np.vstack((coeffs[:k, 1, :], at.qd)),
+                      np.vstack((2.0 * coeffs[:k, 2, :], at.qdd)))
 
 
 # --------------------------------------------------------------------------- Eq 3.8

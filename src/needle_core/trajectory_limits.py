@@ -8,6 +8,7 @@ roots of the velocity, the velocity extremum is its vertex and the acceleration
 
 from __future__ import annotations
 
+import math
 from typing import TYPE_CHECKING, NamedTuple, Sequence
 
 import numpy as np
@@ -43,23 +44,49 @@ class LimitViolation(NamedTuple):
         )
 
 
-def _extrema_candidates(c: F64, h: F64) -> F64:
-    """Local times (S, n, 4) where q or qd can be extreme on each segment (NaN = none)."""
-    a1, a2, a3 = c[:, 1, :], c[:, 2, :], c[:, 3, :]
-    hh = np.broadcast_to(h[:, None], a1.shape)
+def _extrema_candidates(a1: F64, a2: F64, a3: F64, h: F64) -> F64:
+    """Local times (n, S, 5) where q or qd can be extreme on each segment (NaN = none).
+
+    ``a1``, ``a2``, ``a3`` are the coefficients of every joint on every
+    segment, shape (n, S); ``h`` the segment durations (S,). The candidates
+    are both ends, the roots of the velocity and the vertex of the velocity.
+    """
     # Roots of qd = a1 + 2 a2 tau + 3 a3 tau^2 (position extrema).
     qa, qb = 3.0 * a3, 2.0 * a2
     disc = qb * qb - 4.0 * qa * a1
     with np.errstate(divide="ignore", invalid="ignore"):
         sq = np.sqrt(np.where(disc >= 0.0, disc, np.nan))
         lin = np.where(qb != 0.0, -a1 / qb, np.nan)
-        r1 = np.where(np.abs(qa) > 1e-300, (-qb + sq) / (2.0 * qa), lin)
-        r2 = np.where(np.abs(qa) > 1e-300, (-qb - sq) / (2.0 * qa), np.nan)
+        cubic = np.abs(qa) > 1e-300
+        r1 = np.where(cubic, (-qb + sq) / (2.0 * qa), lin)
+        r2 = np.where(cubic, (-qb - sq) / (2.0 * qa), np.nan)
         # Vertex of qd (velocity extremum).
         rv = np.where(a3 != 0.0, -a2 / (3.0 * a3), np.nan)
-    cand = np.stack((r1, r2, rv), axis=-1)
-    cand = np.where((cand >= 0.0) & (cand <= hh[..., None]), cand, np.nan)
-    return np.concatenate((np.zeros(a1.shape + (1,)), hh[..., None], cand), axis=-1)
+    out = np.empty(a1.shape + (5,))
+    out[..., 0] = 0.0
+    out[..., 1] = h
+    cand = out[..., 2:]
+    cand[..., 0], cand[..., 1], cand[..., 2] = r1, r2, rv
+    cand[~((cand >= 0.0) & (cand <= h[:, None]))] = np.nan
+    return out
+
+
+def _evaluate(coeffs: F64, breaks: F64) -> tuple[F64, F64, F64, F64, F64]:
+    """q, qd, qdd, absolute time and validity at every candidate, each (n, S * 5)."""
+    a0, a1, a2, a3 = (coeffs[:, j, :].T for j in range(4))  # each (n, S)
+    tau = _extrema_candidates(a1, a2, a3, breaks[1:] - breaks[:-1])  # (n, S, 5)
+    valid = ~np.isnan(tau)
+    tt = np.where(valid, tau, 0.0)
+    a0, a1, a2, a3 = (a[..., None] for a in (a0, a1, a2, a3))
+    q = a0 + tt * (a1 + tt * (a2 + tt * a3))
+    qd = a1 + tt * (2.0 * a2 + 3.0 * tt * a3)
+    qdd = 2.0 * a2 + 6.0 * tt * a3
+    t_abs = breaks[:-1, None] + tt
+    n = coeffs.shape[2]
+    return q.reshape(n, -1), qd.reshape(n, -1), qdd.reshape(n, -1), t_abs.reshape(n, -1), valid.reshape(n, -1)
+
+
+_KINDS = ("position", "position", "velocity", "acceleration")
 
 
 def check_limits(
@@ -87,24 +114,15 @@ def check_limits(
     Returns
     -------
     list of LimitViolation
-        Empty when every limit holds; at most one entry per joint and limit.
+        Empty when every limit holds; at most one entry per joint and limit,
+        joint by joint in ``names`` order, each joint's in the order upper
+        position, lower position, velocity, acceleration.
     """
     breaks, c = traj.segment_coefficients()
     n = c.shape[2]
     if len(names) != n:
         raise TrajectoryError(f"names: {len(names)} names for {n} joints")
-    h = np.diff(breaks)
-    tau = _extrema_candidates(c, h)  # (S, n, C)
-    a = [c[:, j, :][..., None] for j in range(4)]
-    tt = np.nan_to_num(tau, nan=0.0)
-    q = a[0] + tt * (a[1] + tt * (a[2] + tt * a[3]))
-    qd = a[1] + tt * (2.0 * a[2] + 3.0 * tt * a[3])
-    qdd = 2.0 * a[2] + 6.0 * tt * a[3]
-    valid = ~np.isnan(tau)
-    t_abs = breaks[:-1, None, None] + tt
-    # (S, n, C) -> (n, S*C)
-    flat = [np.moveaxis(v, 1, 0).reshape(n, -1) for v in (q, qd, qdd, t_abs, valid)]
-    qf, qdf, qddf, tf, vf = flat
+    qf, qdf, qddf, tf, vf = _evaluate(c, breaks)
     if n_samples > 0:
         ts = np.linspace(traj.t0_s, traj.tf_s, n_samples)
         s = traj.sample(ts)
@@ -115,18 +133,18 @@ def check_limits(
     pmax = np.asarray(getattr(limits, "position_max"), dtype=np.float64)
     vmax = np.asarray(getattr(limits, "velocity_max"), dtype=np.float64)
     amax = np.asarray(getattr(limits, "acceleration_max"), dtype=np.float64)
+    # (n, 4, M): excess over the upper and lower position, the speed and the acceleration limit.
+    excess = np.stack((qf - pmax[:, None], pmin[:, None] - qf, np.abs(qdf) - vmax[:, None],
+                       np.abs(qddf) - amax[:, None]), axis=1)
+    excess = np.where(vf[:, None, :], excess, -np.inf)
+    worst = np.argmax(excess, axis=2)  # (n, 4), the first of equal excesses
+    worst_excess = np.max(excess, axis=2)
     out: list[LimitViolation] = []
-    for i, name in enumerate(names):
-        checks = (
-            ("position", qf[i] - pmax[i], qf[i], pmax[i]),
-            ("position", pmin[i] - qf[i], qf[i], pmin[i]),
-            ("velocity", np.abs(qdf[i]) - vmax[i], qdf[i], vmax[i]),
-            ("acceleration", np.abs(qddf[i]) - amax[i], qddf[i], amax[i]),
-        )
-        for kind, excess, value, lim in checks:
-            ex = np.where(vf[i], excess, -np.inf)
-            j = int(np.argmax(ex))
-            if ex[j] > 1e-12:
-                lim_signed = float(np.copysign(lim, value[j])) if kind != "position" else float(lim)
-                out.append(LimitViolation(name, kind, float(tf[i, j]), float(value[j]), lim_signed, float(ex[j])))
+    for i, k in zip(*np.nonzero(worst_excess > 1e-12)):
+        j = int(worst[i, k])
+        kind = _KINDS[k]
+        value = float((qf, qf, qdf, qddf)[k][i, j])
+        lim = float((pmax, pmin, vmax, amax)[k][i])
+        lim_signed = math.copysign(lim, value) if kind != "position" else lim
+        out.append(LimitViolation(names[i], kind, float(tf[i, j]), value, lim_signed, float(worst_excess[i, k])))
     return out

@@ -10,6 +10,7 @@ from needle_core.profiles import Limits
 from needle_core.trajectory import (
     HermiteTrajectory,
     PiecewiseCubic,
+    TrajSample,
     check_limits,
     clamped_spline,
     rest_to_rest,
@@ -188,3 +189,122 @@ def test_bad_trajectories_raise_trajectory_error() -> None:
         PiecewiseCubic([0.0, 1.0], np.zeros((2, 4, 1)))
     with pytest.raises(TrajectoryError, match="finite"):
         thesis_eq_3_8().sample(float("nan"))
+
+
+def _random_piecewise(seed: int, k: int = 7, n: int = 3) -> tuple[np.ndarray, np.ndarray, PiecewiseCubic]:
+    rng = np.random.default_rng(seed)
+    b = np.concatenate(([0.3], 0.3 + np.cumsum(rng.uniform(0.05, 0.7, k - 1))))
+    c = rng.normal(size=(k - 1, 4, n))
+    return b, c, PiecewiseCubic(b, c)
+
+
+def _poly_by_hand(b: np.ndarray, c: np.ndarray, t: float) -> tuple[list[float], list[float], list[float]]:
+    """q, qd, qdd at one time from the power series, joint by joint in plain floats (clamped outside)."""
+    tc = min(max(t, float(b[0])), float(b[-1]))
+    s = max(i for i in range(b.size - 1) if float(b[i]) <= tc)
+    tau = tc - float(b[s])
+    inside = float(b[0]) <= t <= float(b[-1])
+    q, qd, qdd = [], [], []
+    for j in range(c.shape[2]):
+        a0, a1, a2, a3 = (float(c[s, i, j]) for i in range(4))
+        q.append(a0 + a1 * tau + a2 * tau**2 + a3 * tau**3)
+        qd.append(a1 + 2.0 * a2 * tau + 3.0 * a3 * tau**2 if inside else 0.0)
+        qdd.append(2.0 * a2 + 6.0 * a3 * tau if inside else 0.0)
+    return q, qd, qdd
+
+
+@pytest.mark.parametrize("seed", [1, 2, 3])
+def test_vector_single_and_scalar_sampling_match_the_power_series_point_by_point(seed: int) -> None:
+    b, c, traj = _random_piecewise(seed)
+    rng = np.random.default_rng(seed + 10)
+    # Inside, at every breakpoint, and on both sides outside.
+    t = np.concatenate((rng.uniform(b[0] - 0.5, b[-1] + 0.5, 40), b, [b[0] - 1e-9, b[-1] + 1e-9]))
+    vec = traj.sample(t)
+    for i, ti in enumerate(t):
+        want = _poly_by_hand(b, c, float(ti))
+        for got in (traj.sample(float(ti)), traj.sample(np.array([ti]))):
+            row = (got.q, got.qd, got.qdd) if got.q.ndim == 1 else (got.q[0], got.qd[0], got.qdd[0])
+            for g, w in zip(row, want):
+                np.testing.assert_allclose(g, w, rtol=1e-12, atol=1e-12)
+        for g, w in zip((vec.q[i], vec.qd[i], vec.qdd[i]), want):
+            np.testing.assert_allclose(g, w, rtol=1e-12, atol=1e-12)
+    assert traj.sample(float(t[0])).q.shape == (3,) and traj.sample(t[:1]).q.shape == (1, 3)
+    with pytest.raises(TrajectoryError, match=r"t_s: every value must be finite, got \[nan\]"):
+        traj.sample(float("nan"))
+
+
+def test_with_first_knot_equals_rebuilding_from_the_changed_knots() -> None:
+    rng = np.random.default_rng(4)
+    t = np.cumsum(rng.uniform(0.1, 0.5, 9))
+    q, qd = rng.normal(size=(9, 3)), rng.normal(size=(9, 3))
+    q0, qd0 = rng.normal(size=3), rng.normal(size=3)
+    got = HermiteTrajectory(t, q, qd).with_first_knot(q0, qd0)
+    q2, qd2 = q.copy(), qd.copy()
+    q2[0], qd2[0] = q0, qd0
+    want = HermiteTrajectory(t, q2, qd2)
+    for g, w in zip(got.segment_coefficients(), want.segment_coefficients()):
+        np.testing.assert_array_equal(g, w)
+    np.testing.assert_array_equal(got.knot_q, q2)
+    np.testing.assert_array_equal(got.knot_qd, qd2)
+    # The first knot holds the new state exactly (Hermite interpolation); the rest are untouched.
+    np.testing.assert_allclose(got.sample(t[0]).q, q0, rtol=0, atol=1e-15)
+    np.testing.assert_allclose(got.sample(t[5:8]).qd, qd[5:8], rtol=1e-14, atol=1e-15)
+    bad = q0.copy()
+    bad[1] = np.nan
+    with pytest.raises(TrajectoryError) as fast:
+        HermiteTrajectory(t, q, qd).with_first_knot(bad, qd0)
+    q2[0] = bad
+    with pytest.raises(TrajectoryError) as slow:
+        HermiteTrajectory(t, q2, qd2)
+    assert str(fast.value) == str(slow.value)
+
+
+def test_splice_of_a_hermite_keeps_its_knots_before_the_splice_exactly() -> None:
+    rng = np.random.default_rng(5)
+    t = np.cumsum(rng.uniform(0.1, 0.4, 12))
+    q, qd = rng.normal(size=(12, 2)), rng.normal(size=(12, 2))
+    old = HermiteTrajectory(t, q, qd)
+    ts = 0.5 * (t[6] + t[7])
+    new = HermiteTrajectory([ts - 1.0, ts + 0.5, ts + 1.0], rng.normal(size=(3, 2)), rng.normal(size=(3, 2)))
+    out = splice(old, new, t_splice_s=ts)
+    np.testing.assert_array_equal(out.knot_t_s[:7], t[:7])
+    np.testing.assert_allclose(out.knot_q[:7], q[:7], rtol=0, atol=0)
+    np.testing.assert_allclose(out.knot_qd[:7], qd[:7], rtol=0, atol=0)
+    # The splice knot is old's state there, from the segment's power series by hand.
+    by_hand = _poly_by_hand(t, old.segment_coefficients()[1], float(ts))
+    np.testing.assert_allclose(out.knot_q[7], by_hand[0], rtol=1e-13)
+    np.testing.assert_allclose(out.knot_qd[7], by_hand[1], rtol=1e-13)
+
+
+def test_check_limits_matches_dense_sampling_and_reports_in_joint_then_kind_order() -> None:
+    rng = np.random.default_rng(6)
+    t = np.cumsum(rng.uniform(0.2, 0.5, 10))
+    q, qd = rng.normal(scale=0.5, size=(10, 3)), rng.normal(scale=0.5, size=(10, 3))
+    traj = HermiteTrajectory(t, q, qd)
+    # Dense samples of every segment's power series, both ends included (acceleration jumps at knots).
+    _, c = traj.segment_coefficients()
+    u = np.linspace(0.0, 1.0, 20_001)
+    tau = (np.diff(t)[:, None] * u[None, :])[..., None]  # (S, U, 1)
+    a0, a1, a2, a3 = (c[:, i, None, :] for i in range(4))
+    s = TrajSample(*(x.reshape(-1, 3) for x in (a0 + a1 * tau + a2 * tau**2 + a3 * tau**3,
+                                                  a1 + 2.0 * a2 * tau + 3.0 * a3 * tau**2, 2.0 * a2 + 6.0 * a3 * tau)))
+    # Limits at 80 % of the sampled extremes: every kind breaks on every joint.
+    lim = Limits(tuple(0.8 * s.q.min(axis=0)), tuple(0.8 * s.q.max(axis=0)),
+                 tuple(0.8 * np.abs(s.qd).max(axis=0)), tuple(0.8 * np.abs(s.qdd).max(axis=0)))
+    names = ("insertion", "theta2", "theta3")
+    viol = check_limits(traj, limits=lim, names=names)
+    assert [(v.joint, v.kind) for v in viol] == [
+        (n, k) for n in names for k in ("position", "position", "velocity", "acceleration")]
+    for v in viol:
+        j = names.index(v.joint)
+        series = {"position": s.q[:, j], "velocity": s.qd[:, j], "acceleration": s.qdd[:, j]}[v.kind]
+        if v.kind == "position":
+            want = series.max() if v.limit == lim.position_max[j] else series.min()
+        else:
+            want = series[np.argmax(np.abs(series))]
+        assert v.value == pytest.approx(want, rel=1e-6, abs=1e-9)
+        assert abs(v.value - v.limit) == pytest.approx(v.excess, rel=1e-9)
+        if v.kind != "acceleration":  # a position or speed extreme is where the trajectory puts it
+            at = traj.sample(v.t_s)
+            assert (at.q if v.kind == "position" else at.qd)[j] == pytest.approx(v.value, rel=1e-9)
+    assert check_limits(traj, limits=Limits((-1e6,) * 3, (1e6,) * 3, (1e6,) * 3, (1e6,) * 3), names=names) == []

@@ -74,3 +74,36 @@ def test_pose_and_estop() -> None:
     arr.status[1].values[0].value = "false"
     assert cv.estop_latched(arr) is False
     assert cv.estop_latched(DiagnosticArray()) is None
+
+
+def _checked_msg(names: tuple[str, ...], t_ns: list[int], q: np.ndarray, qd: np.ndarray, stamp_ns: int) -> object:
+    """The message built element by element through the checked keyword constructors."""
+    from builtin_interfaces.msg import Duration, Time
+    from std_msgs.msg import Header
+    from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+
+    points = [JointTrajectoryPoint(positions=[float(v) for v in q[i]], velocities=[float(v) for v in qd[i]],
+                                   time_from_start=Duration(sec=t // 10**9, nanosec=t % 10**9, check_fields=True),
+                                   check_fields=True) for i, t in enumerate(t_ns)]
+    header = Header(stamp=Time(sec=stamp_ns // 10**9, nanosec=stamp_ns % 10**9), frame_id=cv.FRAME_ID)
+    return JointTrajectory(header=header, joint_names=list(names), points=points, check_fields=True)
+
+
+def test_hermite_to_msg_equals_the_checked_constructors_and_serialises_the_same() -> None:
+    from rclpy.serialization import serialize_message
+
+    rng = np.random.default_rng(8)
+    t = np.concatenate(([0.0], np.cumsum(rng.uniform(0.01, 0.4, 80))))
+    q = rng.normal(size=(81, 3))
+    qd = np.asfortranarray(rng.normal(size=(81, 3)))  # any memory layout
+    traj = HermiteTrajectory(t, q, qd)
+    stamp = 1_700_000_000_987_654_321
+    msg = cv.hermite_to_msg(NAMES, traj, stamp_ns=stamp)
+    want = _checked_msg(NAMES, [int(round(x * 1e9)) for x in t], q, qd, stamp)
+    assert msg == want
+    assert serialize_message(msg) == serialize_message(want)
+    p = msg.points[5]
+    assert list(p.positions) == q[5].tolist() and list(p.velocities) == qd[5].tolist()
+    assert len(p.accelerations) == 0 and len(p.effort) == 0
+    p.positions = [1.0, 2.0, 3.0]  # a point's field is its own: the others keep their values
+    assert list(p.positions) == [1.0, 2.0, 3.0] and list(msg.points[6].positions) == q[6].tolist()

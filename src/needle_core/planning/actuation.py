@@ -194,7 +194,7 @@ class CoupledActuation:
                 return None
         else:
             return None
-        theta = self.mechanism.joint_angles(phi)
+        # theta is the mechanism at the converged phi (the loop breaks before moving phi).
         q = np.concatenate(([0.0], theta))
         q[0] = float(goal[0]) - float(tip_position(lengths, q)[0])
         lo = np.asarray(self.profile.limits.position_min)

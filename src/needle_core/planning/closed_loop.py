@@ -207,15 +207,16 @@ class InsertionController:
         out = Outcome(success, message, tip, err, obs.t_s - self._t_start)
         return StepOutput(publish, self._feedback(obs), out)
 
-    def _publish(self, new_act: Trajectory, *, t_s: float, t_end_s: float, reason: str) -> Published:
-        joints = joint_hermite(self.planner.actuation, new_act, t0_s=t_s, tf_s=t_end_s)
+    def _publish(self, new_act: Trajectory, *, t_s: float, t_end_s: float, reason: str,
+                 joints: HermiteTrajectory | None = None) -> Published:
+        """Publish ``new_act`` from ``t_s``; ``joints``: its ``joint_hermite`` on [t_s, t_end_s], if already built."""
+        if joints is None:
+            joints = joint_hermite(self.planner.actuation, new_act, t0_s=t_s, tf_s=t_end_s)
         if self._last is not None:
             # Start exactly where the consumer's rebuild of the running trajectory is (it differs
             # from the exact mechanism map by < HERMITE_TOL in position, a little more in velocity).
             run = self._last.joints.sample(t_s - self._last.t0_s)
-            q, qd = joints.knot_q.copy(), joints.knot_qd.copy()
-            q[0], qd[0] = run.q, run.qd
-            joints = HermiteTrajectory(joints.knot_t_s, q, qd)
+            joints = joints.with_first_knot(run.q, run.qd)
         self._act = new_act if self._act is None else splice(self._act, new_act, t_splice_s=t_s)
         self._end_s = t_end_s
         self._last = Published(t_s, joints, reason)
@@ -276,7 +277,7 @@ class InsertionController:
             return None
         self._aim, self._goal_a = aim, goal
         self._note = ""
-        return self._publish(new, t_s=ts, t_end_s=new.tf_s, reason="correction")
+        return self._publish(new, t_s=ts, t_end_s=new.tf_s, reason="correction", joints=joints)
 
     # ------------------------------------------------------------------ API
 

@@ -128,6 +128,23 @@ def _breaks(traj: Trajectory) -> F64:
     return b
 
 
+def _subdivide(edges: F64, widths: F64, m: NDArray[np.int_]) -> F64:
+    """Knot times: segment i of ``edges`` split into ``m[i]`` equal sub-intervals.
+
+    The same numbers as ``np.linspace(a, a + w, k + 1)`` per segment (its last
+    point dropped, except the final edge): ``a + j * ((a + w) - a) / k``.
+    """
+    if m.size == 1:
+        return np.linspace(edges[0], edges[1], int(m[0]) + 1)
+    starts = edges[:-1]
+    step = ((starts + widths) - starts) / m
+    if np.any(step == 0.0):  # linspace's denormal branch: divide first, then scale
+        return np.concatenate([np.linspace(a, a + w, k + 1)[:-1] for a, w, k in zip(starts, widths, m)] + [edges[-1:]])
+    seg = np.repeat(np.arange(m.size), m)
+    local = np.arange(seg.size, dtype=np.float64) - np.repeat(np.cumsum(m) - m, m)
+    return np.concatenate((local * step[seg] + starts[seg], edges[-1:]))
+
+
 def joint_hermite(
     actuation: Actuation,
     actuator: Trajectory,
@@ -180,11 +197,8 @@ def joint_hermite_sized(
     else:
         m = np.maximum(1, np.ceil(widths / _H0_S)).astype(int)
     for _ in range(6):
-        if m.size == 1:
-            t = np.linspace(edges[0], edges[1], int(m[0]) + 1)
-        else:
-            t = np.concatenate([np.linspace(a, a + w, k + 1)[:-1] for a, w, k in zip(edges[:-1], widths, m)] + [edges[-1:]])
-        h = np.diff(t)[:, None]
+        t = _subdivide(edges, widths, m)
+        h = (t[1:] - t[:-1])[:, None]
         both = np.concatenate((t, t[:-1] + 0.5 * h[:, 0]))
         s = actuator.sample(both)
         qa, qda = actuation.to_joints(s.q, s.qd)
@@ -192,8 +206,8 @@ def joint_hermite_sized(
         q, qd, q_mid = qa[:k], qda[:k], qa[k:]
         # The cubic Hermite through (p0, v0), (p1, v1) on [0, h] is (p0 + p1)/2 + h (v0 - v1)/8 at h/2.
         err = np.max(np.abs(0.5 * (q[:-1] + q[1:]) + h * (qd[:-1] - qd[1:]) / 8.0 - q_mid), axis=1)
-        per_seg = np.zeros(m.size)
-        np.maximum.at(per_seg, np.repeat(np.arange(m.size), m), err)
+        # Worst midpoint error of each actuator segment (its m sub-intervals are consecutive).
+        per_seg = np.maximum(np.maximum.reduceat(err, np.cumsum(m) - m), 0.0)
         if np.all(per_seg <= tol):
             need = np.ceil(m * (np.maximum(per_seg, 1e-300) / (0.2 * tol)) ** 0.25)
             return HermiteTrajectory(t - t0_s, q, qd), int(max(np.sum(np.minimum(need, m)), 1))

@@ -15,7 +15,7 @@ from needle_core.energy import bending_energy_true_curvature
 from needle_core.kinematics import tip_position
 from needle_core.planning import Planner, PlannerConfig, PlanRequest, path_bending_energy
 from needle_core.planning.strategies import joint_hermite, min_energy_path, straight_path, wave_path
-from needle_core.trajectory import rest_to_rest
+from needle_core.trajectory import HermiteTrajectory, rest_to_rest
 
 PROTO = Planner(config=PlannerConfig(profile="prototype"))
 START = np.array([0.2, 0.0])
@@ -100,3 +100,41 @@ def test_joint_hermite_finite_differences_match_velocities() -> None:
     t = j.knot_t_s[1:-1]
     fd = (j.sample(t + h).q - j.sample(t - h).q) / (2 * h)
     np.testing.assert_allclose(j.knot_qd[1:-1], fd, atol=1e-7)
+
+
+def test_subdivision_is_linspace_per_segment() -> None:
+    from needle_core.planning.strategies import _subdivide
+
+    rng = np.random.default_rng(7)
+    for _ in range(20):
+        edges = np.concatenate(([rng.uniform(0.0, 9.0)], rng.uniform(0.001, 0.9, rng.integers(1, 6)))).cumsum()
+        widths = np.diff(edges)
+        m = rng.integers(1, 40, widths.size)
+        # The knots joint_hermite used before it was vectorised: numpy's linspace on each segment.
+        want = np.concatenate([np.linspace(a, a + w, k + 1)[:-1] for a, w, k in zip(edges[:-1], widths, m)] + [edges[-1:]])
+        np.testing.assert_array_equal(_subdivide(edges, widths, m), want)
+
+
+def test_coupled_joint_hermite_knots_hold_the_mechanism_and_the_tolerance() -> None:
+    from needle_core.planning.strategies import HERMITE_TOL
+    from needle_core.planning.splicing import blend
+
+    act = rest_to_rest(q0=np.array([0.2, 0.0]), qf=np.array([0.22, 0.6]), tf_s=3.0)
+    b = blend(HermiteTrajectory.from_samples(act, np.linspace(0.0, 3.0, 7)), t_splice_s=0.7, t_end_s=2.4,
+              delta=np.array([0.001, -0.05]))
+    joints = joint_hermite(PROTO.actuation, b, t0_s=0.7, tf_s=b.tf_s)
+    t = joints.knot_t_s + 0.7
+    s = b.sample(t)
+    mech = PROTO.actuation.mechanism  # type: ignore[attr-defined]
+    # Knots: the closed-form mechanism map theta_j = ratio_j G atan((r/a) sin(phi)) of the actuator samples.
+    k = mech.crank_radius_m / mech.moment_arm_m
+    base = mech.calibration_gain * np.arctan(k * np.sin(s.q[:, 1]))
+    dbase = mech.calibration_gain * k * np.cos(s.q[:, 1]) / (1.0 + (k * np.sin(s.q[:, 1])) ** 2) * s.qd[:, 1]
+    ratios = np.asarray(mech.joint_ratios)
+    np.testing.assert_allclose(joints.knot_q[:, 1:], base[:, None] * ratios, rtol=1e-12, atol=1e-15)
+    np.testing.assert_allclose(joints.knot_qd[:, 1:], dbase[:, None] * ratios, rtol=1e-12, atol=1e-15)
+    # Between the knots the rebuild stays within HERMITE_TOL of the mechanism (dense check).
+    dense = np.linspace(0.0, joints.tf_s, 4001)
+    sd = b.sample(dense + 0.7)
+    exact = mech.calibration_gain * np.arctan(k * np.sin(sd.q[:, 1]))[:, None] * ratios
+    assert np.max(np.abs(joints.sample(dense).q[:, 1:] - exact)) <= 1.5 * HERMITE_TOL
