@@ -52,6 +52,7 @@ __all__ = [
     "Published",
     "StepOutput",
     "InsertionController",
+    "without_past",
     "validate_controller_config",
 ]
 
@@ -217,7 +218,14 @@ class InsertionController:
             # from the exact mechanism map by < HERMITE_TOL in position, a little more in velocity).
             run = self._last.joints.sample(t_s - self._last.t0_s)
             joints = joints.with_first_knot(run.q, run.qd)
-        self._act = new_act if self._act is None else splice(self._act, new_act, t_splice_s=t_s)
+        if self._act is None:
+            self._act = new_act
+        else:
+            # The plan is sampled in the past only as far back as a tip pose can be and still be
+            # used (stale_pose_timeout_s): older knots go, so a correction's cost does not grow
+            # with the corrections before it.
+            self._act = without_past(splice(self._act, new_act, t_splice_s=t_s),
+                                     before_s=t_s - self.config.stale_pose_timeout_s - PAST_MARGIN_S)
         self._end_s = t_end_s
         self._last = Published(t_s, joints, reason)
         return self._last
@@ -379,6 +387,23 @@ class InsertionController:
             stop = stop_trajectory(self.planner, self._act, t_s=ts)
             pub = self._publish(stop, t_s=ts, t_end_s=stop.tf_s, reason=message)
         return self._finish(obs, False, message, pub)
+
+
+PAST_MARGIN_S = 1.0
+"""The plan keeps this long (s) beyond the oldest usable tip pose."""
+
+
+def without_past(traj: HermiteTrajectory, *, before_s: float) -> HermiteTrajectory:
+    """``traj`` without the knots it needs for no time at or after ``before_s``.
+
+    The segment holding ``before_s`` is kept whole, so at every time from
+    ``before_s`` on the result equals ``traj`` exactly (a Hermite segment
+    depends only on its two knots); before it, it holds its first knot.
+    """
+    k = int(np.searchsorted(traj.knot_t_s, before_s, side="right")) - 1
+    if k <= 0 or k >= traj.knot_t_s.shape[0] - 1:
+        return traj
+    return HermiteTrajectory(traj.knot_t_s[k:], traj.knot_q[k:], traj.knot_qd[k:])
 
 
 def validate_controller_config(cfg: ControllerConfig) -> None:

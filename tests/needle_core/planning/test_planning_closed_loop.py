@@ -132,3 +132,22 @@ def test_stop_near_the_stroke_end_stays_within_limits(t_stop: float) -> None:
     assert check_limits(joints, limits=PROTO.profile.limits, names=PROTO.profile.joint_names) == []
     np.testing.assert_allclose(joints.knot_qd[-1], 0.0, atol=1e-15)
     np.testing.assert_allclose(stop.knot_q[0], act.sample(t_stop).q, atol=1e-15)
+
+
+def test_without_past_keeps_the_plan_exact_from_the_cut_on() -> None:
+    from needle_core.planning.closed_loop import without_past
+    from needle_core.trajectory import HermiteTrajectory
+
+    rng = np.random.default_rng(3)
+    t = np.cumsum(rng.uniform(0.01, 0.2, 60))
+    traj = HermiteTrajectory(t, rng.normal(size=(60, 3)), rng.normal(size=(60, 3)))
+    cut = float(t[20] + 0.3 * (t[21] - t[20]))
+    short = without_past(traj, before_s=cut)
+    assert short.knot_t_s[0] == t[20] and short.knot_t_s.shape[0] == 40  # the segment holding the cut stays
+    probe = np.linspace(cut, t[-1], 500)
+    a, b = traj.sample(probe), short.sample(probe)
+    np.testing.assert_array_equal(a.q, b.q)
+    np.testing.assert_array_equal(a.qd, b.qd)
+    # before the first knot nothing goes; within the last segment, that segment stays
+    assert without_past(traj, before_s=t[0] - 1.0) is traj
+    assert without_past(traj, before_s=t[-1] - 1e-6).knot_t_s.tolist() == t[-2:].tolist()
