@@ -525,6 +525,7 @@ class _GoalRun:
         self.lock = threading.Lock()
         self.resumes: list[str] = []  # the watchdog stops this goal re-planned after
         self._resume_at_s: float | None = None
+        self._stopped_at_s = 0.0
         self.out: StepOutput = ctrl.start(start)
         node._publish(self.out, epoch_ns)
         node._feedback(goal_handle, self.out)
@@ -536,21 +537,36 @@ class _GoalRun:
             return self.ctrl.abort(obs, f"the driver stopped the motion: {event} (max_watchdog_resumes {limit} "
                                         f"reached)")
         self.resumes.append(event)
+        self._stopped_at_s = obs.t_s
         self._resume_at_s = obs.t_s + RESUME_WAIT_S
         self.node.get_logger().warning(f"insert goal: {event}; re-planning from rest in {RESUME_WAIT_S:g} s "
                                        f"({len(self.resumes)} of max_watchdog_resumes {limit})")
-        return self.out
+        return self._waiting()
+
+    def _waiting(self) -> StepOutput:
+        """The last output without its trajectory: nothing is published while the motors settle."""
+        return self.out._replace(publish=None)
 
     def _resume(self) -> StepOutput:
-        """A new controller to the same target from where the motors stopped (what the driver commanded)."""
+        """A new controller to the same target from where the motors stopped (what the driver commanded).
+
+        The rest of the insertion keeps the goal's pace: it takes the time the plan had left
+        when the motion stopped. If that is too fast from rest for the limits, it takes the
+        planner's default duration (insertion_speed_mps) instead.
+        """
         node, old = self.node, self.ctrl
         start = node._start_observation(self.epoch_ns, old.planner)
         tip = old.planner.tip_xy(start.q) if start.q is not None else old.planner.tip_xy(old.planner.home_q())
-        duration = max(old.planner.default_duration(tip, old.target), old.config.min_correction_s)
-        self.ctrl = InsertionController(planner=old.planner, target_xy_m=old.target, duration_s=duration,
-                                        strategy=old.strategy, config=old.config)
         self._resume_at_s = None
-        return self.ctrl.start(start)
+        out = self.out
+        for duration in (old.planned_end_s - self._stopped_at_s, old.planner.default_duration(tip, old.target)):
+            self.ctrl = InsertionController(planner=old.planner, target_xy_m=old.target,
+                                            duration_s=max(duration, old.config.min_correction_s),
+                                            strategy=old.strategy, config=old.config)
+            out = self.ctrl.start(start)
+            if out.outcome is None:
+                break
+        return out
 
     def _noted(self, out: StepOutput) -> StepOutput:
         """The outcome's message says how often the goal re-planned after a watchdog stop."""
@@ -581,7 +597,7 @@ class _GoalRun:
                 else:
                     out = ctrl.abort(obs, f"the driver stopped the motion: {event}")
             elif self._resume_at_s is not None:
-                out = self._resume() if obs.t_s >= self._resume_at_s else self.out
+                out = self._resume() if obs.t_s >= self._resume_at_s else self._waiting()
             elif node._clock_fault is not None:
                 out = ctrl.abort(obs, node._clock_fault)
                 node._clock_fault = None

@@ -72,8 +72,8 @@ def graph_spec(
     thrust_model: str | None = None,
     noise_sigma_m: float | None = None,
     seed: int | None = None,
-    source_lease_s: float = 0.1,
-    liveliness_lease_s: float = 0.05,
+    source_lease_s: float = 0.04,
+    liveliness_lease_s: float = 0.04,
     lead_s: float = 0.3,
 ) -> list[NodeSpec]:
     """The rig's nodes in start order. With ``backend='sim'`` the simulated
@@ -105,9 +105,12 @@ def graph_spec(
         specs.append(NodeSpec("tissue_sim", "needle_sim", "tissue_sim", ts, ("topic:/needle/tip_pose",)))
     # The driver watches the planner's liveliness lease (the planner offers liveliness_lease_s,
     # the driver requests source_lease_s >= it), so a killed planner stops the pulses within
-    # the offered lease + the abort margin. 50 ms: a 20 ms lease was measured to expire
-    # spuriously with the planner alive during closed-loop insertions on this 2-core machine. Chunks go out lead_s ahead: 0.3 s rides out the stalls
-    # of a busy 2-core machine.
+    # the lease + the abort margin. Fast DDS times the loss by the lease the reader requests,
+    # so the two are equal. 40 ms: with 20 ms (32 ms from a kill to the last pulse) the lease
+    # also expired with the planner alive in 3 of 5 fault tests on this 2-core machine, and
+    # 50 ms gave 55 ms. Such an expiry holds the motors; the planner then re-plans from rest
+    # (max_watchdog_resumes).
+    # Chunks go out lead_s ahead: 0.3 s rides out the stalls of a busy 2-core machine.
     specs.append(
         NodeSpec(
             "driver",

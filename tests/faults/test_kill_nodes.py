@@ -105,6 +105,39 @@ def _planner_abort_case(make_rig: Callable[..., Rig], victim: str) -> None:
 
 
 @pytest.mark.timeout(120)
+def test_planner_frozen_the_driver_holds_and_the_insertion_resumes(make_rig: Callable[..., Rig]) -> None:
+    """A planner that stops answering for 0.3 s (SIGSTOP: what a starved process looks like to
+    DDS) loses its liveliness lease: the driver stops the pulses as for a dead one, and the
+    planner, running again, re-plans from rest and still reaches the target."""
+    rig = make_rig().start()
+    run = _start_insertion(rig)
+    t_stop = rig.kill("planner", signal.SIGSTOP)
+    try:
+        wait_for(lambda: any("watchdog" in e for e in rig.events(t_stop)), timeout_s=1.0,
+                 what="the driver's watchdog event for the frozen planner", interval_s=0.005)
+        time.sleep(max(0.0, t_stop + 0.3 - time.time()))  # the freeze itself: 0.3 s of it, not a wait
+    finally:
+        rig.kill("planner", signal.SIGCONT)
+    # the motors hold through the freeze: no step due from 0.12 s after it began to its end
+    # (the 50 ms lease the launcher gives the planner, the driver's 20 ms abort margin, slack)
+    during = [t for t, _, _ in rig.ledger.effective_steps() if t_stop + 0.12 < t < t_stop + 0.3]
+    assert not during, (
+        f"driver: {len(during)} steps due while the planner was frozen, the last "
+        f"{(during[-1] - t_stop) * 1000:.0f} ms after the freeze; watchdog events: "
+        f"{[e for e in rig.events(t_stop) if 'watchdog' in e]}")
+    try:
+        res = run.wait(timeout_s=INSERT_S + 15.0)
+    except TimeoutError:
+        print("PLANNER LOG", rig.log("planner")[-4000:])
+        print("EVENTS", "\n".join(e[:200] for e in rig.events(t_stop)[:12] + rig.events(t_stop)[-12:]))
+        raise
+    print(f"planner frozen 0.3 s: {res.message!r}")
+    assert res.success, f"planner: the insertion did not recover from a 0.3 s freeze: {res.message!r}"
+    assert "re-planned from rest after" in res.message, res.message
+    assert all(rig.alive().values()), rig.alive()
+
+
+@pytest.mark.timeout(120)
 def test_driver_killed_planner_aborts(make_rig: Callable[..., Rig]) -> None:
     _planner_abort_case(make_rig, "driver")
 

@@ -310,6 +310,11 @@ class InsertionController:
         self.phase = Phase.INSERTING
         return StepOutput(pub, self._feedback(obs), None)
 
+    @property
+    def planned_end_s(self) -> float:
+        """When the running plan ends (s, the observations' clock); corrections move it."""
+        return self._end_s
+
     def correction_due(self, t_s: float) -> bool:
         """Closed loop and running: a step at ``t_s`` would compute a correction.
 
