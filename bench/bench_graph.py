@@ -275,8 +275,11 @@ def run() -> dict[str, Any]:
     met = (rate >= 200.0) and (loop["e2e_p99_ms"] < 10.0)
     why = []
     if not rate >= 200.0:
-        why.append(f"asked for 200 Hz (replan_period_s 0.005), the graph sustained {rate:.1f} Hz: each correction "
-                   f"costs the driver a re-plan of the whole remaining trajectory (bench_splice: splice_p50_ms), and the four nodes share 2 cores")
+        cpu = sum(loop["cpu_share"].values())
+        why.append(f"asked for 200 Hz (replan_period_s 0.005), the graph sustained {rate:.1f} Hz: the four nodes "
+                   f"use {cpu:.2f} of the 2 cores, much of it rclpy's executor waking for the 500 Hz simulator "
+                   f"topics; a correction itself costs the planner ~1 ms (bench_planner) and the driver ~2.4 ms "
+                   f"(bench_splice)")
     if not loop["e2e_p99_ms"] < 10.0:
         why.append(f"e2e p99 {loop['e2e_p99_ms']:.2f} ms >= 10 ms")
     figures["reach"] = {"closed_loop_200hz_p99_10ms": met, "why_not": "; ".join(why)}
