@@ -117,6 +117,7 @@ class HardwareSimNode(Node):
         self.thrust_model = tm or profile.stage.thrust_model
         self.model = HardwareModel(profile=profile, thrust_model=tm)
         self._last_violation = ""
+        self._sender: bytes | None = None  # publisher GID of the step pulses (the driver in charge)
         self._sim_time = bool(self.get_parameter("use_sim_time").value)
         reliable = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST)
         self.create_subscription(StepPulseTrain, "/needle/step_pulses", self._on_chunk, reliable)
@@ -154,6 +155,15 @@ class HardwareSimNode(Node):
         arrived = now if self._sim_time else min(now, info["received_timestamp"] * 1e-9)
         # Steps due before this chunk's must execute first, so the load and order are right.
         self.model.advance(now)
+        # A chunk from another publisher is a new driver (a restarted process): its trajectory
+        # ids start again from 1 and must not be taken for those the old one aborted.
+        gid = info.get("publisher_gid")
+        sender = bytes(gid["data"]) if isinstance(gid, dict) and "data" in gid else None
+        if sender is not None and sender != self._sender:
+            if self._sender is not None:
+                self.model.new_session()
+                self.get_logger().info("step pulses from a new driver: trajectory ids start afresh")
+            self._sender = sender
         found = self.model.receive(chunk_from_msg(msg), now_s=arrived)
         if found:
             self._last_violation = f"{found[0].kind}: {found[0].motor} trajectory {found[0].trajectory_id} " \

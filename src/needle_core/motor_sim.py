@@ -311,6 +311,17 @@ class HardwareModel:
                 continue
             add(tv.kind.value, f"{m.profile.driver}: {tv.message()}")
 
+    def new_session(self) -> None:
+        """A new driver (a restarted process): forget the trajectory ids and aborts of the last one.
+
+        Trajectory ids only increase within one driver's run; a restarted driver numbers
+        its trajectories from 1 again, and its chunks must not be taken for late chunks
+        of trajectories the old one aborted. Steps already queued still run.
+        """
+        for m in self._motors.values():
+            m.trajectory_id, m.sequence = -1, -1
+            m.abort_at_s, m.abort_id = None, -1
+
     def abort(self, *, at_s: float, trajectory_id: int) -> AbortResult:
         """Drop queued steps at or after ``at_s`` of trajectories up to ``trajectory_id``.
 

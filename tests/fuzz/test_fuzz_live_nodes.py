@@ -164,8 +164,14 @@ def test_fuzz_live_nodes(make_rig: Callable[..., Rig]) -> None:
     # warm-up: one input of each kind, then the memory baseline
     g.call(plan_client, PlanInsertion.Request(target=Point(x=TARGET_XY_M[0], y=TARGET_XY_M[1]), duration=3.0,
                                               strategy="cubic"), timeout_s=20.0)
-    rig.publish_trajectory([([0.0, 0.0, 0.0], 0.0), ([0.0, 0.0, 0.0], 0.1)])
-    wait_for(lambda: len(rig.events()) > 2, timeout_s=5.0, what="a driver event")
+    t_warm = time.time()
+
+    def warmed_up() -> bool:
+        # sent again until the driver answers: the first one can go out before DDS has matched
+        rig.publish_trajectory([([0.0, 0.0, 0.0], 0.0), ([0.0, 0.0, 0.0], 0.1)])
+        return bool(rig.events(t_warm))
+
+    wait_for(warmed_up, timeout_s=10.0, what="a driver event for a trajectory", interval_s=0.5)
     rss0 = rig.rss()
     t_start = time.monotonic()
     counts: dict[str, int] = defaultdict(int)

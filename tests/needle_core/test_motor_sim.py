@@ -174,6 +174,23 @@ def test_abort_drops_queued_and_later_steps():
     assert hw.total_violations == 0
 
 
+def test_a_new_driver_session_numbers_its_trajectories_afresh():
+    hw = HardwareModel(profile=PROFILE)
+    hw.receive(chunk(tid=80, offsets=np.arange(4) * 1e-3), now_s=0.0)
+    hw.abort(at_s=1.002, trajectory_id=80)
+    hw.advance(1.5)
+    assert hw.counters("stage").executed_position == 2
+    # the same driver's trajectory 3 would be a late chunk of an aborted trajectory: its steps are dropped
+    old = hw.receive(chunk(tid=3, start=2.0, offsets=[0.0, 1e-3], before=2), now_s=1.9)
+    hw.advance(2.5)
+    assert hw.counters("stage").executed_position == 2 and [v.kind for v in old] == ["sequence_gap"]
+    # a restarted driver: its trajectory 1 runs, with no violation
+    hw.new_session()
+    assert hw.receive(chunk(tid=1, start=3.0, offsets=[0.0, 1e-3, 2e-3], before=2), now_s=2.9) == []
+    hw.advance(3.5)
+    assert hw.counters("stage").executed_position == 5
+
+
 def test_malformed_chunks_are_reported_and_dropped_whole():
     hw = HardwareModel(profile=PROFILE)
     bad = [

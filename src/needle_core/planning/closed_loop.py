@@ -32,7 +32,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from enum import Enum
-from typing import NamedTuple
+from typing import Callable, NamedTuple
 
 import numpy as np
 from numpy.typing import NDArray
@@ -53,6 +53,7 @@ __all__ = [
     "StepOutput",
     "InsertionController",
     "without_past",
+    "nearest_reachable",
     "validate_controller_config",
 ]
 
@@ -263,8 +264,17 @@ class InsertionController:
         try:
             goal = self.planner.actuation.ik(aim, seed=self._goal_a)
         except UnreachableError as exc:
+            # Aim as far toward it as the workspace allows: the target itself is reachable (the
+            # goal was planned to it), so the error left is only the part beyond the workspace.
+            seed = self._goal_a
+            found = nearest_reachable(lambda xy: self.planner.actuation.ik(xy, seed=seed), self.target, aim)
             self._note = f"corrected aim ({aim[0]:.6g}, {aim[1]:.6g}) m unreachable: {exc}"
-            return None
+            if found is None:
+                return None
+            aim, goal = found
+            self._note += f"; aiming at ({aim[0]:.6g}, {aim[1]:.6g}) m, the nearest reachable point toward it"
+            if not force and float(np.hypot(*(aim - self._aim))) < self.config.correction_deadband_m:
+                return None
         ts = obs.t_s + self.config.splice_lead_s
         rest_s = self.planner.default_duration(self.planner.tip_xy(self._planned_q(ts)), aim)
         te = max(self._end_s, ts + self.config.min_correction_s, ts + rest_s if force else 0.0)
@@ -392,6 +402,31 @@ class InsertionController:
             stop = stop_trajectory(self.planner, self._act, t_s=ts)
             pub = self._publish(stop, t_s=ts, t_end_s=stop.tf_s, reason=message)
         return self._finish(obs, False, message, pub)
+
+
+def nearest_reachable(ik: Callable[[F64], F64], reachable_xy_m: F64, aim_xy_m: F64, *,
+                      halvings: int = 10) -> tuple[F64, F64] | None:
+    """The point furthest along the line ``reachable_xy_m -> aim_xy_m`` that ``ik`` reaches, and its solution.
+
+    Bisection on the fraction of the way (``halvings`` times: within ``2**-halvings``
+    of the line's length short of the workspace's edge). None if ``ik`` raises
+    UnreachableError at ``reachable_xy_m`` itself.
+    """
+    start, aim = np.asarray(reachable_xy_m, dtype=np.float64), np.asarray(aim_xy_m, dtype=np.float64)
+    try:
+        best = (start, ik(start))
+    except UnreachableError:
+        return None
+    lo, hi = 0.0, 1.0
+    for _ in range(halvings):
+        mid = 0.5 * (lo + hi)
+        p = start + mid * (aim - start)
+        try:
+            best = (p, ik(p))
+            lo = mid
+        except UnreachableError:
+            hi = mid
+    return best
 
 
 PAST_MARGIN_S = 1.0

@@ -151,3 +151,35 @@ def test_without_past_keeps_the_plan_exact_from_the_cut_on() -> None:
     # before the first knot nothing goes; within the last segment, that segment stays
     assert without_past(traj, before_s=t[0] - 1.0) is traj
     assert without_past(traj, before_s=t[-1] - 1e-6).knot_t_s.tolist() == t[-2:].tolist()
+
+
+def test_nearest_reachable_stops_at_the_workspace_edge() -> None:
+    from needle_core.errors import UnreachableError
+    from needle_core.planning.closed_loop import nearest_reachable
+
+    def ik(xy: np.ndarray) -> np.ndarray:  # a workspace |y| <= 1
+        if abs(xy[1]) > 1.0:
+            raise UnreachableError(f"y {xy[1]} beyond 1")
+        return xy * 2.0
+
+    found = nearest_reachable(ik, np.array([0.0, 0.0]), np.array([0.0, 2.0]), halvings=10)
+    assert found is not None
+    p, a = found
+    assert 1.0 - 2.0 / 2**10 <= p[1] <= 1.0 and p[0] == 0.0
+    np.testing.assert_array_equal(a, 2.0 * p)
+    assert nearest_reachable(ik, np.array([0.0, 1.5]), np.array([0.0, 2.0])) is None
+
+
+def test_an_unreachable_corrected_aim_is_aimed_at_as_far_as_the_workspace_allows() -> None:
+    from needle_core.planning import Planner, PlannerConfig
+    from needle_core.planning.closed_loop import nearest_reachable
+
+    planner = Planner(config=PlannerConfig(profile="prototype"))
+    ik = planner.actuation.ik
+    found = nearest_reachable(lambda xy: ik(xy), np.array([0.235, 0.002]), np.array([0.235, 0.0035]))
+    assert found is not None
+    p, a = found
+    # on the workspace's edge (tip height reach 2.9 mm at this depth) to within 1.5 mm / 2**10
+    assert 0.0029 - 1.6e-6 < p[1] < 0.0029
+    np.testing.assert_allclose(planner.tip_xy(planner.actuation.to_joints(a[None, :], np.zeros((1, 2)))[0][0]), p,
+                               atol=1e-9)
