@@ -396,7 +396,10 @@ class DriverCore:
             try:
                 traj = self._late_join(traj, start_s=float(start_s), at_s=at)
             except NeedleError as exc:
-                return self._reject(f"rejected: {exc}")
+                # All of it lies before the earliest join: the motion it asked for (a stop, the
+                # end of an insertion) should be over by then, so the running one stops there.
+                events = self._abort(now_s, reason="late stop")
+                return self._reject(f"rejected: {exc}; stopped at once instead ({'; '.join(events)})")
         prefix: dict[str, tuple[NDArray[np.float64], NDArray[np.int8]]] = {}
         at_steps: dict[str, int] = {}
         kept_sent: dict[str, int] = {}

@@ -337,6 +337,30 @@ def test_splice_is_refused_too_close_to_now_or_without_a_stamp():
     assert abs(core.positions_steps()["stage"] - 600) <= 3
 
 
+def test_a_stop_that_ends_before_it_can_join_stops_the_motion_at_once():
+    # A stop stamped so late that all of it lies before the earliest join (behind the steps
+    # already sent): the running trajectory is cut there instead, and the refusal says so.
+    core, sink = make()
+    names, t, pos, vel = insertion(depth_m=0.005, duration_s=2.0)
+    assert core.submit(JointTrajectoryData(names, t, pos, vel), now_s=0.0).accepted
+    run(core, sink, 0.0, 0.5)
+    q0, qd0 = _old_state(names, t, pos, vel, 0.2)
+    stop = JointTrajectoryData(names, np.array([0.0, 0.1]), np.vstack((q0, q0 + 0.5 * 0.1 * qd0)),
+                               np.vstack((qd0, [0.0, 0.0, 0.0])))
+    r = core.submit(stop, now_s=0.5, start_s=0.3)  # stamped 0.3 s, over by 0.4 s; the join is at >= 0.52 s
+    assert not r.accepted
+    assert "ends before it can join" in r.message and "stopped at once instead" in r.message
+    assert "queued step(s) dropped; holding position" in r.message  # what the planner watches for
+    assert core.phase == DriverPhase.IDLE
+    assert sink.aborts and sink.aborts[-1][1] == pytest.approx(0.5 + ABORT_MARGIN_S)
+    held = core.positions_steps()["stage"]
+    run(core, sink, 0.5, 3.0)
+    assert not [c for t_sent, c in sink.chunks if t_sent > 0.5]  # nothing more is sent
+    # the books keep only the steps before the cut, and the motor ends there
+    assert core.reading("stage", 3.0).position_steps == held == core.positions_steps()["stage"]
+    assert 0 < held < 500
+
+
 def test_a_start_within_tolerance_is_snapped_to_the_commanded_position():
     core, sink = make()
     names, t, pos, vel = insertion(depth_m=0.005, duration_s=2.0, x0_m=2.5e-5)  # 2.5 steps off
