@@ -46,6 +46,7 @@ DRIVER_STOP_MARK = "queued step(s) dropped; holding position"  # the driver's ev
 MATCH_SETTLE_S = 0.5  # a goal's first trajectory waits this long after the newest subscriber match
 WATCHDOG_MARK = "watchdog:"  # the driver's stop events that say it lost this node, not that it refused to go on
 RESUME_WAIT_S = 0.1  # after a watchdog stop, the re-plan waits this long for the motors to settle at rest (s)
+RESUME_STRETCH = (1.0, 1.25, 1.6, 2.0, 3.0)  # the re-plan's duration: the time left, stretched until it plans
 
 # name: (default, description, (low, high) or choices)
 PARAMETERS: dict[str, tuple[Any, str, Any]] = {
@@ -551,15 +552,18 @@ class _GoalRun:
         """A new controller to the same target from where the motors stopped (what the driver commanded).
 
         The rest of the insertion keeps the goal's pace: it takes the time the plan had left
-        when the motion stopped. If that is too fast from rest for the limits, it takes the
-        planner's default duration (insertion_speed_mps) instead.
+        when the motion stopped. Starting from rest, that can be too fast for the limits: then
+        the least of 1.25, 1.6, 2 and 3 times as long that plans, else the planner's default
+        duration (insertion_speed_mps).
         """
         node, old = self.node, self.ctrl
         start = node._start_observation(self.epoch_ns, old.planner)
         tip = old.planner.tip_xy(start.q) if start.q is not None else old.planner.tip_xy(old.planner.home_q())
         self._resume_at_s = None
         out = self.out
-        for duration in (old.planned_end_s - self._stopped_at_s, old.planner.default_duration(tip, old.target)):
+        left_s = max(old.planned_end_s - self._stopped_at_s, old.config.min_correction_s)
+        tries = [left_s * f for f in RESUME_STRETCH] + [old.planner.default_duration(tip, old.target)]
+        for duration in tries:
             self.ctrl = InsertionController(planner=old.planner, target_xy_m=old.target,
                                             duration_s=max(duration, old.config.min_correction_s),
                                             strategy=old.strategy, config=old.config)
