@@ -305,6 +305,10 @@ class Launcher:
                 continue
             if not client.lifecycle_transition(name, transition, timeout_s=remaining()):
                 alive_or_raise()
+                # A request resent after 0.3 s without an answer (RigClient.call) finds the
+                # transition already made and fails: what counts is the state it left.
+                if client.lifecycle_state(name, timeout_s=remaining()) == target:
+                    continue
                 raise GraphError(f"node {name}: lifecycle {transition} failed; last lines:\n{node.tail()}")
         state = client.lifecycle_state(name, timeout_s=remaining())
         if state != "active":
