@@ -89,6 +89,7 @@ class SubmitResult(NamedTuple):
     message: str
     trajectory_id: int
     time_scale: float
+    spliced: bool = False  # accepted as a replacement of the running trajectory
 
 
 class MotorReading(NamedTuple):

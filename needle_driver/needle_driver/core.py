@@ -474,7 +474,7 @@ class DriverCore:
         return SubmitResult(True, f"accepted trajectory {self._trajectory_id}: spliced at t = {at:.3f} s "
                                   f"({len(joined['stage'].times_s)} stage and {len(joined['swim'].times_s)} swim steps"
                                   f"{'; ' + shift_note if shift_note else ''})",
-                            self._trajectory_id, 1.0)
+                            self._trajectory_id, 1.0, spliced=True)
 
     def _hold(self, motor: str) -> "StepSchedule":
         """No steps: a motor the profile does not drive (the swim motor of an independent-joint rig)."""

@@ -423,7 +423,7 @@ class DriverNode(LifecycleNode):
             core.note_rejection(text)
             self._event(text, level="error")
             return
-        spliced = result.accepted and " spliced at " in result.message
+        spliced = result.spliced
         # A closed loop splices up to hundreds of times a second: each one is on
         # /needle/driver_events, but the log and /diagnostics get at most SPLICE_NOTE_PERIOD_S of them.
         self._event(result.message, level="splice" if spliced else "info" if result.accepted else "warning")

@@ -115,7 +115,8 @@ def test_planner_frozen_the_driver_holds_and_the_insertion_resumes(make_rig: Cal
     try:
         wait_for(lambda: any("watchdog" in e for e in rig.events(t_stop)), timeout_s=1.0,
                  what="the driver's watchdog event for the frozen planner", interval_s=0.005)
-        time.sleep(max(0.0, t_stop + 0.3 - time.time()))  # the freeze itself: 0.3 s of it, not a wait
+        wait_for(lambda: time.time() >= t_stop + 0.3, timeout_s=2.0, what="the end of the 0.3 s freeze",
+                 interval_s=0.005)
     finally:
         rig.kill("planner", signal.SIGCONT)
     # the motors hold through the freeze: no step due from 0.12 s after it began to its end

@@ -286,6 +286,16 @@ def test_confirmed_source_loss_trips_at_once():
     assert core.source_lost(0.4, reason="again") == []  # nothing running any more
 
 
+def _streaming_insertion():
+    """A 5 mm, 2 s insertion accepted at 0 s and streamed to 0.5 s: the core, its sink and the trajectory."""
+    core, sink = make()
+    names, t, pos, vel = insertion(depth_m=0.005, duration_s=2.0)
+    r = core.submit(JointTrajectoryData(names, t, pos, vel), now_s=0.0)
+    assert r.accepted and not r.spliced, r.message
+    run(core, sink, 0.0, 0.5)
+    return core, sink, (names, t, pos, vel)
+
+
 def _old_state(names, t, pos, vel, tau):
     """Hermite state of the knots at local time tau (the driver's own convention)."""
     from needle_core.trajectory import HermiteTrajectory
@@ -297,18 +307,15 @@ def _old_state(names, t, pos, vel, tau):
 def test_splice_replaces_the_running_trajectory_at_its_stamp():
     # The rule: a replacement's first point is the running trajectory's state at
     # its header.stamp; steps before the stamp run, those after it are replaced.
-    core, sink = make()
-    names, t, pos, vel = insertion(depth_m=0.005, duration_s=2.0)
-    assert core.submit(JointTrajectoryData(names, t, pos, vel), now_s=0.0).accepted
+    core, sink, (names, t, pos, vel) = _streaming_insertion()
     t0 = 0.1  # lead_s after the submit
-    run(core, sink, 0.0, 0.5)
     splice_at = 1.0
     q0, qd0 = _old_state(names, t, pos, vel, splice_at - t0)
     assert qd0[0] > 0.0  # moving at the splice
     new = JointTrajectoryData(names, np.array([0.0, 1.5]), np.vstack((q0, [0.006, 0.0, 0.0])),
                               np.vstack((qd0, [0.0, 0.0, 0.0])))
     r = core.submit(new, now_s=0.5, start_s=splice_at)
-    assert r.accepted, r.message
+    assert r.accepted and r.spliced, r.message
     assert not sink.aborts  # the stamp is beyond the committed steps: nothing sent is cut
     run(core, sink, 0.5, 3.0)
     assert core.positions_steps()["stage"] == 600  # 6 mm at 10 um per step
@@ -317,10 +324,7 @@ def test_splice_replaces_the_running_trajectory_at_its_stamp():
 
 
 def test_splice_is_refused_too_close_to_now_or_without_a_stamp():
-    core, sink = make()
-    names, t, pos, vel = insertion(depth_m=0.005, duration_s=2.0)
-    assert core.submit(JointTrajectoryData(names, t, pos, vel), now_s=0.0).accepted
-    run(core, sink, 0.0, 0.5)
+    core, sink, (names, t, pos, vel) = _streaming_insertion()
     q0, qd0 = _old_state(names, t, pos, vel, 0.4)
     new = JointTrajectoryData(names, np.array([0.0, 1.5]), np.vstack((q0, [0.006, 0.0, 0.0])),
                               np.vstack((qd0, [0.0, 0.0, 0.0])))
@@ -340,10 +344,7 @@ def test_splice_is_refused_too_close_to_now_or_without_a_stamp():
 def test_a_stop_that_ends_before_it_can_join_stops_the_motion_at_once():
     # A stop stamped so late that all of it lies before the earliest join (behind the steps
     # already sent): the running trajectory is cut there instead, and the refusal says so.
-    core, sink = make()
-    names, t, pos, vel = insertion(depth_m=0.005, duration_s=2.0)
-    assert core.submit(JointTrajectoryData(names, t, pos, vel), now_s=0.0).accepted
-    run(core, sink, 0.0, 0.5)
+    core, sink, (names, t, pos, vel) = _streaming_insertion()
     q0, qd0 = _old_state(names, t, pos, vel, 0.2)
     stop = JointTrajectoryData(names, np.array([0.0, 0.1]), np.vstack((q0, q0 + 0.5 * 0.1 * qd0)),
                                np.vstack((qd0, [0.0, 0.0, 0.0])))
@@ -373,10 +374,7 @@ def test_a_start_within_tolerance_is_snapped_to_the_commanded_position():
 def test_a_splice_a_few_steps_off_is_shifted_onto_the_counts():
     # Two clocks sample the running trajectory: a replacement starting 2.3 steps
     # ahead of the motors is moved back by 2 whole steps, not refused.
-    core, sink = make()
-    names, t, pos, vel = insertion(depth_m=0.005, duration_s=2.0)
-    assert core.submit(JointTrajectoryData(names, t, pos, vel), now_s=0.0).accepted
-    run(core, sink, 0.0, 0.5)
+    core, sink, (names, t, pos, vel) = _streaming_insertion()
     q0, qd0 = _old_state(names, t, pos, vel, 0.9)
     q0 = q0.copy()
     q0[0] += 2.3e-5
