@@ -5,7 +5,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from enum import Enum
-from typing import NamedTuple
+from typing import Mapping, NamedTuple
 
 import numpy as np
 
@@ -17,6 +17,7 @@ __all__ = [
     "DriverConfig",
     "DriverPhase",
     "SubmitResult",
+    "StopReport",
     "MotorReading",
     "DriverStatus",
     "soft_limits_steps",
@@ -90,6 +91,28 @@ class SubmitResult(NamedTuple):
     trajectory_id: int
     time_scale: float
     spliced: bool = False  # accepted as a replacement of the running trajectory
+
+
+class StopReport(NamedTuple):
+    """The hardware's account of one abort: the cut it was asked for and what ran past it.
+
+    Attributes
+    ----------
+    at_s : float
+        The cut (s, node clock), as the abort gave it.
+    trajectory_id : int
+        The abort's last trajectory id.
+    late_net_steps : mapping of motor to int
+        Net displacement (steps, sum of directions) of the steps the hardware executed at
+        or after the cut because the abort reached it late; 0 for an abort in time.
+    late_steps : mapping of motor to int
+        How many steps that was.
+    """
+
+    at_s: float
+    trajectory_id: int
+    late_net_steps: Mapping[str, int]
+    late_steps: Mapping[str, int]
 
 
 class MotorReading(NamedTuple):

@@ -25,7 +25,7 @@ from needle_core.actuation import JointTrajectoryData
 from needle_interfaces.msg import StepPulseTrain
 
 from .backends import MOTORS, OutgoingChunk
-from .core import DriverStatus, MotorReading
+from .core import DriverStatus, MotorReading, StopReport
 
 __all__ = [
     "duration_to_s",
@@ -35,6 +35,7 @@ __all__ = [
     "start_from_msg",
     "chunk_to_msg",
     "abort_to_msg",
+    "stop_report_from_msg",
     "motor_states_msg",
     "diagnostics_msg",
 ]
@@ -96,6 +97,31 @@ def chunk_to_msg(chunk: OutgoingChunk, *, stamp: Time) -> StepPulseTrain:
 def abort_to_msg(at_s: float, trajectory_id: int) -> Header:
     """``/needle/step_abort``: drop steps at or after ``stamp`` of trajectories <= ``int(frame_id)``."""
     return Header(stamp=s_to_time(at_s), frame_id=str(int(trajectory_id)))
+
+
+def stop_report_from_msg(msg: JointState) -> StopReport:
+    """``/needle/step_abort_done`` (hardware_sim's report of one abort) as a StopReport.
+
+    Raises ValueError naming the field when the message does not have one finite
+    integer value per motor in ``position`` and ``effort``.
+    """
+    names = list(msg.name)
+    late_net: dict[str, int] = {}
+    late: dict[str, int] = {}
+    for field_name, values, out in (("position", msg.position, late_net), ("effort", msg.effort, late)):
+        if len(values) != len(names):
+            raise ValueError(f"{field_name}: {len(values)} values for {len(names)} names")
+        for name, v in zip(names, values):
+            if name not in MOTORS:
+                raise ValueError(f"name: got {name!r}, expected one of {', '.join(MOTORS)}")
+            if not math.isfinite(v) or v != round(v):
+                raise ValueError(f"{field_name}[{name}]: got {v!r}, expected a whole number of steps")
+            out[name] = int(v)
+    try:
+        trajectory_id = int(msg.header.frame_id)
+    except ValueError:
+        raise ValueError(f"header.frame_id: got {msg.header.frame_id!r}, expected the trajectory id") from None
+    return StopReport(time_to_s(msg.header.stamp), trajectory_id, late_net, late)
 
 
 def motor_states_msg(readings: Mapping[str, MotorReading], *, stamp: Time) -> JointState:

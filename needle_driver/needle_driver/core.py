@@ -56,12 +56,16 @@ from .config import (
     DriverPhase,
     DriverStatus,
     MotorReading,
+    StopReport,
     SubmitResult,
     soft_limits_steps,
 )
 
 __all__ = [
     "ABORT_MARGIN_S",
+    "STOP_CONFIRM_TIMEOUT_S",
+    "STOP_SETTLED_MARK",
+    "StopReport",
     "LIMIT_POLICIES",
     "DriverConfig",
     "DriverPhase",
@@ -75,6 +79,16 @@ __all__ = [
 ABORT_MARGIN_S = 0.02
 """An abort takes effect this long after it is decided (s): the time the abort
 message has to reach the backend before the first step it drops is due."""
+
+STOP_CONFIRM_TIMEOUT_S = 0.5
+"""After an abort, a backend whose hardware makes the cut (``confirms_stops``) has this
+long to report what ran past it (s); until then no trajectory starts, after it the
+commanded count is kept as it is."""
+
+STOP_SETTLED_MARK = "stop settled:"
+"""Every abort is followed by one event starting with this once the commanded count is
+final: at once for a backend that cuts in this process, on the hardware's report (or its
+timeout) for one that does not. A trajectory sent after it starts from the final count."""
 
 SPLICE_HOLDOFF_S = 0.01
 """After a splice's cut is sent, the new chunks wait this long (s)."""
@@ -155,6 +169,10 @@ class DriverCore:
         self._running = False
         self._t_end_s = -math.inf
         self._hold_until_s = -math.inf
+        # The first abort whose report the hardware still owes: (cut, trajectory id, when sent);
+        # and the cuts of later aborts sent while waiting, whose reports it covers (see confirm_stop).
+        self._awaiting_stop: tuple[float, int, float] | None = None
+        self._covered_stops: list[tuple[float, int]] = []
         self._rules = {"stage": self.profile.stage.timing, "swim": self.profile.swim.timing}
         self._motor_profiles = {"stage": self.profile.stage, "swim": self.profile.swim}
 
@@ -222,6 +240,12 @@ class DriverCore:
         not_ready = self.backend.ready()
         if not_ready:
             return self._reject(f"rejected: {not_ready}")
+        if self._awaiting_stop is not None:
+            at, _, sent = self._awaiting_stop
+            return self._reject(
+                f"rejected: waiting for the hardware to report where the stop at t = {at:.3f} s left the motors "
+                f"(asked {(now_s - sent) * 1e3:.0f} ms ago; STOP_CONFIRM_TIMEOUT_S {STOP_CONFIRM_TIMEOUT_S:g} s); "
+                f"send again after the driver's '{STOP_SETTLED_MARK}' event")
         # A moving start continues the running trajectory; "running" lasts to its
         # nominal end, which can come after its last step (the final approach may
         # cross no step boundary).
@@ -507,6 +531,11 @@ class DriverCore:
     def tick(self, now_s: float) -> list[str]:
         """Hand every chunk due within ``lead_s`` to the backend; returns event messages."""
         events: list[str] = []
+        if self._awaiting_stop is not None and not 0.0 <= now_s - self._awaiting_stop[2] < STOP_CONFIRM_TIMEOUT_S:
+            at = self._awaiting_stop[0]
+            self._awaiting_stop, self._covered_stops = None, []
+            events.append(f"{STOP_SETTLED_MARK} no report from the hardware within {STOP_CONFIRM_TIMEOUT_S:g} s of the "
+                          f"stop at t = {at:.3f} s; the commanded count is kept (is hardware_sim running?)")
         if not self._streaming:
             return events
         self.backend.service(now_s)
@@ -576,8 +605,51 @@ class DriverCore:
             b.last_sent_step_s = keep[-1][0] if keep else min(b.last_sent_step_s, at)
         self._running = False
         self._t_end_s = -math.inf
-        return [f"{reason}: trajectory {self._trajectory_id} stopped at t = {at:.3f} s, {dropped} queued step(s) "
-                f"dropped; holding position"]
+        events = [f"{reason}: trajectory {self._trajectory_id} stopped at t = {at:.3f} s, {dropped} queued step(s) "
+                  f"dropped; holding position"]
+        if not self.backend.confirms_stops:
+            events.append(f"{STOP_SETTLED_MARK} backend '{self.backend.name}' made the cut at t = {at:.3f} s itself")
+        elif self._awaiting_stop is None:
+            self._awaiting_stop = (at, self._trajectory_id, now_s)
+        else:
+            # The hardware's report of the first cut covers every step at or after this later one.
+            self._covered_stops.append((at, self._trajectory_id))
+        return events
+
+    def confirm_stop(self, report: StopReport) -> list[str]:
+        """The hardware's report of an abort; returns event messages.
+
+        Steps it executed at or after the cut (the abort reached it late) are real
+        motion: they join the commanded count, so the next trajectory starts where
+        the motors are and the count equals the steps executed (no drift). This is
+        a host reading the controller's step counter after a stop.
+        """
+        def same(cut: tuple[float, int]) -> bool:
+            return report.trajectory_id == cut[1] and abs(report.at_s - cut[0]) < 1e-6
+
+        late = {m: int(report.late_net_steps.get(m, 0)) for m in MOTORS}
+        count = {m: int(report.late_steps.get(m, 0)) for m in MOTORS}
+        waiting = self._awaiting_stop
+        if waiting is None or not same((waiting[0], waiting[1])):
+            if any(same(c) for c in self._covered_stops):
+                self._covered_stops = [c for c in self._covered_stops if not same(c)]
+                return []
+            if any(count.values()):
+                return [f"the hardware executed {count['stage']} stage and {count['swim']} swim step(s) past the "
+                        f"cut at t = {report.at_s:.3f} s (trajectory {report.trajectory_id}), a stop this driver does "
+                        f"not wait for; the commanded count is kept"]
+            return []
+        self._awaiting_stop = None
+        if not any(count.values()):
+            return [f"{STOP_SETTLED_MARK} the hardware stopped at the cut at t = {report.at_s:.3f} s"]
+        for motor, b in self._books.items():
+            b.sent_position += late[motor]
+            b.emitted_position += late[motor]
+            b.steps_commanded += count[motor]
+        pos = self.positions_steps()
+        return [f"{STOP_SETTLED_MARK} the abort reached the hardware late: it executed {count['stage']} stage and "
+                f"{count['swim']} swim step(s) past the cut at t = {report.at_s:.3f} s; the commanded position "
+                f"follows them (stage {pos['stage']}, swim {pos['swim']} steps)"]
 
     # ---------------------------------------------------------------- safety
     def fault(self, now_s: float, *, reason: str) -> list[str]:

@@ -34,6 +34,7 @@ from needle_interfaces.msg import StepPulseTrain
 from .backends import MOTORS, BACKENDS, BackendOptions, OutgoingChunk, make_backend
 from .conversions import (
     abort_to_msg,
+    stop_report_from_msg,
     chunk_to_msg,
     diagnostics_msg,
     motor_states_msg,
@@ -166,6 +167,10 @@ class DriverNode(LifecycleNode):
         ``header.stamp`` if later than now + ``lead_s``. With ``source_lease_s`` > 0
         the subscription requests AUTOMATIC liveliness with that lease: the
         publisher must offer a lease no longer (else DDS never connects them).
+    /needle/step_abort_done : sensor_msgs/JointState (reliable; backend ``sim``)
+        hardware_sim's report of each abort: steps that ran past the cut join the
+        commanded count (``DriverCore.confirm_stop``); until it comes (at most
+        ``STOP_CONFIRM_TIMEOUT_S``) no trajectory starts.
 
     Publishes
     ---------
@@ -294,6 +299,7 @@ class DriverNode(LifecycleNode):
             publish_chunk=publish_chunk,
             publish_abort=publish_abort,
             subscriber_count=pulses.get_subscription_count,
+            stop_reports=config.backend == "sim",
         )
         try:
             core = DriverCore(config=config, backend=make_backend(config.backend, options), profile=profile,
@@ -306,6 +312,10 @@ class DriverNode(LifecycleNode):
             return TransitionCallbackReturn.FAILURE
         self.core, self._config = core, config
         self._entities = [pulses, aborts]
+        if config.backend == "sim":
+            # hardware_sim makes the cut when the abort arrives and says what ran past it.
+            self._entities.append(self.create_subscription(JointState, "/needle/step_abort_done",
+                                                           self._on_stop_report, reliable))
         self._pulses_pub = pulses
         self._motor_pub = self.create_publisher(JointState, "/needle/motor_states", 10)
         self._entities.append(self._motor_pub)
@@ -399,6 +409,19 @@ class DriverNode(LifecycleNode):
                 self._event(f"releasing the backend: {exc}", level="error")
 
     # ------------------------------------------------------------- callbacks
+    @_locked
+    def _on_stop_report(self, msg: JointState) -> None:
+        core = self.core
+        if core is None:
+            return
+        try:
+            report = stop_report_from_msg(msg)
+        except ValueError as exc:
+            self._event(f"/needle/step_abort_done ignored: {exc}", level="error")
+            return
+        for e in core.confirm_stop(report):
+            self._event(e, level="warning" if "past the cut" in e else "info")
+
     def _on_trajectory(self, msg: JointTrajectory) -> None:
         # The conversion reads only the message: it runs before the core lock is taken.
         try:

@@ -46,6 +46,10 @@ DRIVER_STOP_MARK = "queued step(s) dropped; holding position"  # the driver's ev
 MATCH_SETTLE_S = 0.5  # a goal's first trajectory waits this long after the newest subscriber match
 WATCHDOG_MARK = "watchdog:"  # the driver's stop events that say it lost this node, not that it refused to go on
 RESUME_WAIT_S = 0.1  # after a watchdog stop, the re-plan waits this long for the motors to settle at rest (s)
+# ... and for the driver's event that its count is final (the hardware reported what ran past the cut);
+# the driver gives up waiting for that report after 0.5 s (its STOP_CONFIRM_TIMEOUT_S), so this bounds it.
+STOP_SETTLED_MARK = "stop settled:"
+RESUME_MAX_WAIT_S = 0.7
 RESUME_STRETCH = (1.0, 1.25, 1.6, 2.0, 3.0)  # the re-plan's duration: the time left, stretched until it plans
 
 # name: (default, description, (low, high) or choices)
@@ -201,6 +205,8 @@ class PlannerNode(Node):
         # The driver says when it stops a trajectory itself (watchdog, e-stop, clock, deactivate):
         # the goal then ends with that reason instead of sending corrections nothing runs.
         self._driver_stop: str | None = None
+        self._stops_settled = 0  # the driver's "stop settled:" events seen
+        self._settled_before_stop = 0  # ... when the last stop event came
         self.inputs.create_subscription(String, "/needle/driver_events", self._on_driver_event,
                                         QoSProfile(depth=50, reliability=QoSReliabilityPolicy.RELIABLE))
         # Best effort matches both reliable and best-effort publishers of the inputs.
@@ -293,8 +299,11 @@ class PlannerNode(Node):
             run.advance(feedback=False, only_if_due=True)
 
     def _on_driver_event(self, msg: String) -> None:
-        if DRIVER_STOP_MARK in msg.data and self._goal_run is not None:
+        if msg.data.startswith(STOP_SETTLED_MARK):
+            self._stops_settled += 1
+        elif DRIVER_STOP_MARK in msg.data and self._goal_run is not None:
             self._driver_stop = msg.data
+            self._settled_before_stop = self._stops_settled
 
     def _on_diagnostics(self, msg: DiagnosticArray) -> None:
         latched = cv.estop_latched(msg)
@@ -527,6 +536,7 @@ class _GoalRun:
         self.resumes: list[str] = []  # the watchdog stops this goal re-planned after
         self._resume_at_s: float | None = None
         self._stopped_at_s = 0.0
+        self._settled_base = 0  # the driver's settled-stop count before the stop being waited out
         self.out: StepOutput = ctrl.start(start)
         node._publish(self.out, epoch_ns)
         node._feedback(goal_handle, self.out)
@@ -540,9 +550,16 @@ class _GoalRun:
         self.resumes.append(event)
         self._stopped_at_s = obs.t_s
         self._resume_at_s = obs.t_s + RESUME_WAIT_S
+        self._settled_base = self.node._settled_before_stop
         self.node.get_logger().warning(f"insert goal: {event}; re-planning from rest in {RESUME_WAIT_S:g} s "
                                        f"({len(self.resumes)} of max_watchdog_resumes {limit})")
         return self._waiting()
+
+    def _may_resume(self, t_s: float) -> bool:
+        """The motors have settled and the driver's count is final (or it is past waiting for)."""
+        settled = self.node._stops_settled > self._settled_base
+        return t_s >= self._resume_at_s and (settled or t_s >= self._stopped_at_s + RESUME_MAX_WAIT_S) \
+            if self._resume_at_s is not None else False
 
     def _waiting(self) -> StepOutput:
         """The last output without its trajectory: nothing is published while the motors settle."""
@@ -601,7 +618,7 @@ class _GoalRun:
                 else:
                     out = ctrl.abort(obs, f"the driver stopped the motion: {event}")
             elif self._resume_at_s is not None:
-                out = self._resume() if obs.t_s >= self._resume_at_s else self._waiting()
+                out = self._resume() if self._may_resume(obs.t_s) else self._waiting()
             elif node._clock_fault is not None:
                 out = ctrl.abort(obs, node._clock_fault)
                 node._clock_fault = None

@@ -10,7 +10,7 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Header
 
-from needle_core.motor_sim import MOTORS, HardwareModel, JointSample, ReceivedChunk
+from needle_core.motor_sim import MOTORS, AbortResult, HardwareModel, JointSample, ReceivedChunk
 from needle_core.profiles import TimingRules
 from needle_interfaces.msg import StageLoad, StepPulseTrain
 
@@ -23,6 +23,7 @@ __all__ = [
     "fill_joint_state",
     "executed_msg",
     "fill_executed",
+    "abort_done_msg",
     "diagnostics_msg",
 ]
 
@@ -98,6 +99,25 @@ def fill_executed(js: JointState, model: HardwareModel) -> JointState:
     js.position = position
     js.velocity = velocity
     js.effort = lost
+    return js
+
+
+def abort_done_msg(at_s: float, trajectory_id: int, result: AbortResult) -> JointState:
+    """``/needle/step_abort_done``: how the abort for ``t >= at_s`` (trajectories <= ``trajectory_id``) left the motors.
+
+    ``header``: the abort's own (stamp = the cut, frame_id = the trajectory id), so the
+    driver matches the report to its abort. Per motor (``stage``, ``swim``):
+    ``position`` the net displacement (steps, sum of directions) of the steps executed at
+    or after the cut because the abort arrived late, ``effort`` how many steps that was.
+    Both are 0 when the abort arrived in time.
+    """
+    js = JointState()
+    sec, nsec = divmod(int(round(at_s * 1e9)), 1_000_000_000)
+    js.header.stamp = Time(sec=sec, nanosec=nsec)
+    js.header.frame_id = str(int(trajectory_id))
+    js.name = list(MOTORS)
+    js.position = [float(v) for v in result.late_net_steps]
+    js.effort = [float(v) for v in result.late_by_motor]
     return js
 
 

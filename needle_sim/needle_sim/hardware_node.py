@@ -25,6 +25,7 @@ from needle_core.profiles import load_profile
 from needle_interfaces.msg import StageLoad, StepPulseTrain
 
 from .hardware_conversions import (
+    abort_done_msg,
     abort_from_msg,
     chunk_from_msg,
     diagnostics_msg,
@@ -89,6 +90,10 @@ class HardwareSimNode(Node):
         Executed joints (insertion, theta2, ...) through the mechanism with backlash.
     /needle/motor_states_executed : sensor_msgs/JointState
         ``stage``/``swim``: steps executed (position), steps/s (velocity), steps lost (effort).
+    /needle/step_abort_done : sensor_msgs/JointState (reliable)
+        One per abort, with the abort's header: ``stage``/``swim`` net steps executed at or
+        after the cut because the abort came late (position), and how many (effort). The
+        driver adds them to its count, as a host reads a controller's step counter after a stop.
     /diagnostics : diagnostic_msgs/DiagnosticArray
         Every violation count, stall, steps received/executed/lost.
     """
@@ -126,6 +131,7 @@ class HardwareSimNode(Node):
         self._joints_pub = self.create_publisher(JointState, "/needle/joint_states", 10)
         self._executed_pub = self.create_publisher(JointState, "/needle/motor_states_executed", 10)
         self._diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
+        self._abort_done_pub = self.create_publisher(JointState, "/needle/step_abort_done", reliable)
         # One message per tick topic, refilled every tick (publish serialises it at once);
         # both headers share one stamp, as one to_msg() per tick did.
         self._stamp = Time()
@@ -178,6 +184,7 @@ class HardwareSimNode(Node):
         at_s, tid = abort_from_msg(msg)
         self.model.advance(min(self._now_s(), at_s))
         result = self.model.abort(at_s=at_s, trajectory_id=tid)
+        self._abort_done_pub.publish(abort_done_msg(at_s, tid, result))
         self.get_logger().info(
             f"abort from t = {at_s:.6f} s (trajectories <= {tid}): {result.dropped} queued step(s) dropped")
         if result.late_steps:

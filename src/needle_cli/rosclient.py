@@ -20,6 +20,8 @@ __all__ = ["RigClient", "TOPIC_TYPES", "wait_until", "GraphError"]
 TOPIC_TYPES: dict[str, str] = {
     "/needle/joint_trajectory": "trajectory_msgs/msg/JointTrajectory",
     "/needle/step_pulses": "needle_interfaces/msg/StepPulseTrain",
+    "/needle/step_abort": "std_msgs/msg/Header",
+    "/needle/step_abort_done": "sensor_msgs/msg/JointState",
     "/needle/joint_states": "sensor_msgs/msg/JointState",
     "/needle/motor_states": "sensor_msgs/msg/JointState",
     "/needle/motor_states_executed": "sensor_msgs/msg/JointState",

@@ -117,11 +117,18 @@ class MotorCounters(NamedTuple):
 
 
 class AbortResult(NamedTuple):
-    """What an abort did: queued steps dropped, steps already executed past the cut, and a message."""
+    """What an abort did: queued steps dropped, steps already executed past the cut, and a message.
+
+    ``late_net_steps`` gives, per motor in :data:`MOTORS` order, the net displacement
+    (sum of directions) of the steps executed at or after the cut: where the motor
+    stands relative to the commanded count the driver keeps after its own cut.
+    """
 
     dropped: int
     late_steps: int
     message: str
+    late_net_steps: tuple[int, int] = (0, 0)
+    late_by_motor: tuple[int, int] = (0, 0)
 
 
 class JointSample(NamedTuple):
@@ -332,10 +339,15 @@ class HardwareModel:
         """
         dropped = 0
         late = 0
+        net: list[int] = []
+        counts: list[int] = []
         for m in self._motors.values():
-            n_late = sum(1 for t, _ in m.executed_log if t >= at_s)
+            past = [d for t, d in m.executed_log if t >= at_s]
+            n_late = len(past)
             m.after_cut += n_late
             late += n_late
+            net.append(sum(past))
+            counts.append(n_late)
             keep_t: deque[float] = deque()
             keep_d: deque[int] = deque()
             for t, d in zip(m.times, m.dirs):
@@ -358,7 +370,7 @@ class HardwareModel:
         if late:
             self.violations["abort_late"] += 1
             message = f"abort for t >= {at_s:.6f} s arrived late: {late} step(s) at or after the cut already executed"
-        return AbortResult(dropped, late, message)
+        return AbortResult(dropped, late, message, (net[0], net[1]), (counts[0], counts[1]))
 
     # ---------------------------------------------------------------- time
     def advance(self, now_s: float) -> None:

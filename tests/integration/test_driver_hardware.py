@@ -123,22 +123,20 @@ def _settled(rig: Rig, expected: list[int], timeout_s: float = 15.0) -> None:
                   f"commanded {rig.steps('commanded')}")
 
 
-def _books_agree_after_abort(rig: Rig, executed: list[int]) -> None:
-    """The driver's books equal the hardware's, less steps an abort reached too late to drop.
+def _books_agree_after_stop(rig: Rig, executed: list[int], *, after: int = 0) -> str:
+    """After a stop, the driver's books equal the hardware's count: no drift. Returns the settled event.
 
     The abort cuts at now + 20 ms; on a loaded box the message can arrive after that, and
-    hardware_sim then reports the steps it already ran past the cut (``after_cut``, ``abort_late``).
+    hardware_sim runs steps past the cut (``after_cut``, ``abort_late``). It reports them
+    on /needle/step_abort_done and the driver adds them to its count ("stop settled: ...").
     """
-    def agree() -> bool:
-        hw = rig.diag.get("hardware_sim", {})
-        late = [int(hw.get("stage.after_cut", "-1")), int(hw.get("swim.after_cut", "-1"))]
-        return (min(late) >= 0 and rig.steps("commanded") == [e - k for e, k in zip(executed, late)]
-                and hw.get("stage.position_steps") == str(executed[0]))
-
-    wait_for(agree, timeout_s=15.0, what=f"commanded == executed {executed} - after_cut; commanded "
-                                         f"{rig.steps('commanded')}")
+    settled = rig.event("stop settled:", after=after)
+    wait_for(lambda: rig.steps("commanded") == executed and rig.diag.get("hardware_sim", {}).get(
+        "stage.position_steps") == str(executed[0]), timeout_s=15.0,
+        what=f"commanded == executed {executed}; commanded {rig.steps('commanded')}")
     hw = rig.diag["hardware_sim"]
     assert hw["violations.total"] == hw["violations.abort_late"], hw
+    return settled
 
 
 def _stable(rig: Rig, which: str, *, hold_s: float = 0.3, timeout_s: float = 10.0) -> list[int]:
@@ -219,7 +217,7 @@ def test_estop_stops_pulses_latches_and_reset_clears(ros_graph: RosGraph) -> Non
     assert resp.success and "latched" in resp.message
     stopped = _stable(rig, "executed")
     assert 100 < stopped[0] < 2000
-    _books_agree_after_abort(rig, stopped)
+    _books_agree_after_stop(rig, stopped)
     # No chunk was built after the e-stop was answered (header.stamp is when the driver built it).
     late = [p for p in rig.pulses if p.header.stamp.sec + 1e-9 * p.header.stamp.nanosec > answered_s]
     assert late == []
@@ -231,10 +229,42 @@ def test_estop_stops_pulses_latches_and_reset_clears(ros_graph: RosGraph) -> Non
     mark = len(rig.events)
     rig.publish(malformed.valid(x0_m=stopped[0] * 1e-5, depth_m=0.001))
     rig.event("accepted", after=mark)
-    late = int(rig.diag["hardware_sim"]["stage.after_cut"])
     wait_for(lambda: rig.steps("commanded") == [stopped[0] + 100, 0]
-             and rig.steps("executed") == [stopped[0] + 100 + late, 0], timeout_s=15.0,
+             and rig.steps("executed") == [stopped[0] + 100, 0], timeout_s=15.0,
              what="the second trajectory run from the e-stop position")
+
+
+def test_an_estop_that_reaches_a_frozen_hardware_late_joins_the_count(ros_graph: RosGraph) -> None:
+    # hardware_sim is frozen (SIGSTOP) across the e-stop's cut, so the abort reaches it after the
+    # steps it cuts were due: the hardware runs them on waking, says so, and the driver counts them.
+    import signal
+
+    rig = Rig(ros_graph)
+    rig.publish(malformed.valid(depth_m=0.02, duration_s=4.0))  # 2000 steps over 4 s
+    rig.event("accepted")
+    wait_for(lambda: (rig.steps("executed") or [0])[0] > 100, timeout_s=10.0, what="the stage moving")
+    clock = ros_graph.node.get_clock()
+    mark = len(rig.events)
+    rig.hw.signal(signal.SIGSTOP)
+    try:
+        assert ros_graph.call(rig.estop, Trigger.Request()).success
+        cut_passed = clock.now().nanoseconds * 1e-9 + 0.1  # 5 x ABORT_MARGIN_S past the answer
+        wait_for(lambda: clock.now().nanoseconds * 1e-9 > cut_passed, timeout_s=5.0, what="the cut to pass")
+    finally:
+        rig.hw.signal(signal.SIGCONT)
+    stopped = _stable(rig, "executed")
+    settled = _books_agree_after_stop(rig, stopped, after=mark)
+    late = int(rig.diag["hardware_sim"]["stage.after_cut"])
+    print(f"settled: {settled} (after_cut {late})")
+    assert ("past the cut" in settled) == (late > 0), (settled, late)
+    assert ros_graph.call(rig.reset, Trigger.Request()).success
+    mark = len(rig.events)
+    rig.publish(malformed.valid(x0_m=stopped[0] * 1e-5, depth_m=0.001))
+    rig.event("accepted", after=mark)
+    wait_for(lambda: rig.steps("commanded") == rig.steps("executed") == [stopped[0] + 100, 0], timeout_s=15.0,
+             what=f"the next trajectory run from where the motors stopped ({stopped[0]} + 100 steps)")
+    hw = rig.diag["hardware_sim"]
+    assert hw["violations.position_mismatch"] == "0", hw
 
 
 def test_watchdog_holds_when_the_trajectory_publisher_disappears(ros_graph: RosGraph) -> None:
@@ -246,7 +276,7 @@ def test_watchdog_holds_when_the_trajectory_publisher_disappears(ros_graph: RosG
     assert "watchdog" in rig.event("watchdog")
     held = _stable(rig, "executed")
     assert 100 < held[0] < 2000
-    _books_agree_after_abort(rig, held)
+    _books_agree_after_stop(rig, held)
     wait_for(lambda: rig.diag.get("driver", {}).get("watchdog_trips") == "1", timeout_s=5.0,
              what=f"the watchdog trip in the diagnostics: {rig.diag.get('driver')} {rig.diag_count}")
 
@@ -296,7 +326,7 @@ def test_watchdog_with_liveliness_catches_a_killed_publisher(ros_graph: RosGraph
     assert "liveliness lease expired" in rig.event("watchdog")
     held = _stable(rig, "executed")
     assert 100 < held[0] < 2000
-    _books_agree_after_abort(rig, held)
+    _books_agree_after_stop(rig, held)
 
 
 def test_with_sim_time_driver_and_hardware_follow_the_clock(ros_graph: RosGraph) -> None:

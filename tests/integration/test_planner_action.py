@@ -187,7 +187,7 @@ def test_goal_without_a_trajectory_consumer_fails_with_reason(ros_graph: RosGrap
 
 
 def _watchdog_event(ros_graph: RosGraph) -> Callable[[], None]:
-    """A publisher of the driver's watchdog stop event (the text the driver sends)."""
+    """A publisher of the driver's watchdog stop event and the settled-stop event after it (the texts the driver sends)."""
     from rclpy.qos import QoSProfile, ReliabilityPolicy
     from std_msgs.msg import String
 
@@ -196,7 +196,13 @@ def _watchdog_event(ros_graph: RosGraph) -> Callable[[], None]:
     wait_for(lambda: pub.get_subscription_count() > 0, timeout_s=10.0, what="the planner's driver_events subscription")
     text = ("watchdog: the trajectory publisher's liveliness lease expired: trajectory 1 stopped at t = 1.000 s, "
             "40 queued step(s) dropped; holding position")
-    return lambda: pub.publish(String(data=text))
+    settled = "stop settled: the hardware stopped at the cut at t = 1.000 s"
+
+    def send() -> None:
+        pub.publish(String(data=text))
+        pub.publish(String(data=settled))
+
+    return send
 
 
 def test_a_watchdog_stop_with_the_planner_alive_replans_from_rest(ros_graph: RosGraph) -> None:

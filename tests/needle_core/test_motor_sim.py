@@ -164,7 +164,7 @@ def test_backlash_holds_the_output_on_reversal():
 def test_abort_drops_queued_and_later_steps():
     hw = HardwareModel(profile=PROFILE)
     hw.receive(chunk(offsets=np.arange(10) * 1e-3), now_s=0.0)
-    assert hw.abort(at_s=1.005, trajectory_id=1) == (5, 0, "")
+    assert hw.abort(at_s=1.005, trajectory_id=1)[:3] == (5, 0, "")
     assert hw.receive(chunk(seq=1, start=1.02, offsets=[0.0, 1e-3], before=10), now_s=1.001) == []
     hw.advance(2.0)
     c = hw.counters("stage")
@@ -215,6 +215,8 @@ def test_a_late_abort_is_reported_with_the_steps_past_the_cut():
     hw.advance(1.0065)  # steps at 1.000 .. 1.006 executed
     r = hw.abort(at_s=1.004, trajectory_id=1)  # the cut was at 1.004: steps 1.004, 1.005, 1.006 are past it
     assert (r.dropped, r.late_steps) == (3, 3) and "arrived late: 3 step(s)" in r.message
+    # per motor (stage, swim): 3 forward stage steps ran past the cut, none of the swim motor
+    assert (r.late_net_steps, r.late_by_motor) == ((3, 0), (3, 0))
     assert hw.violations["abort_late"] == 1 and hw.counters("stage").after_cut == 3
     hw.advance(2.0)
     assert hw.counters("stage").executed_position == 7

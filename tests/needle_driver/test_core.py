@@ -15,7 +15,16 @@ import pytest
 from needle_core.actuation import JointTrajectoryData
 from needle_core.profiles import load_profile
 from needle_driver.backends import BackendOptions, make_backend
-from needle_driver.core import ABORT_MARGIN_S, DriverConfig, DriverCore, DriverPhase, soft_limits_steps
+from needle_driver.core import (
+    ABORT_MARGIN_S,
+    STOP_CONFIRM_TIMEOUT_S,
+    STOP_SETTLED_MARK,
+    DriverConfig,
+    DriverCore,
+    DriverPhase,
+    StopReport,
+    soft_limits_steps,
+)
 
 from trajectories import insertion, swim_angle, theta2
 
@@ -38,11 +47,12 @@ class Sink:
         self.aborts.append((self.now, at_s, tid))
 
 
-def make(**cfg):
+def make(*, stop_reports: bool = False, **cfg):
     sink = Sink()
     config = DriverConfig(**cfg)
     options = BackendOptions(rules={"stage": PROFILE.stage.timing, "swim": PROFILE.swim.timing},
-                             pulse_width_s=config.pulse_width_s, publish_chunk=sink.chunk, publish_abort=sink.abort)
+                             pulse_width_s=config.pulse_width_s, publish_chunk=sink.chunk, publish_abort=sink.abort,
+                             stop_reports=stop_reports)
     core = DriverCore(config=config, backend=make_backend("sim", options), profile=PROFILE)
     core.open()
     core.start(0.0)
@@ -388,3 +398,83 @@ def test_a_splice_a_few_steps_off_is_shifted_onto_the_counts():
     assert shift in (-2, -3)  # 2.3 steps plus the old track's own offset from its count (< 0.5)
     run(core, sink, 0.5, 3.0)
     assert core.positions_steps()["stage"] == 600 + shift  # the 6 mm end moved by the same whole steps
+
+
+# ---------------------------------------------------------------- the hardware's report of a stop
+
+
+def _stopped_mid_insertion(**kw):
+    """A core whose backend's hardware reports stops, stopped by its watchdog 1 s into a 5 mm insertion."""
+    core, sink = make(stop_reports=True, **kw)
+    assert core.submit(traj(), now_s=0.0).accepted
+    run(core, sink, 0.0, 1.0)
+    events = core.source_lost(1.0, reason="lease expired")
+    return core, sink, events
+
+
+def test_a_late_abort_reported_by_the_hardware_joins_the_commanded_count():
+    core, sink, events = _stopped_mid_insertion()
+    assert len(events) == 1 and "holding position" in events[0]  # not settled: the hardware owes its report
+    _, at, tid = sink.aborts[-1]
+    kept = core.positions_steps()["stage"]
+    r = core.submit(traj(x0_m=kept * 1e-5, depth_m=0.001), now_s=1.05)
+    assert not r.accepted and "waiting for the hardware" in r.message and STOP_SETTLED_MARK in r.message
+    # The abort reached the hardware late: 3 forward stage steps at or after the cut had run.
+    ev = core.confirm_stop(StopReport(at, tid, {"stage": 3, "swim": 0}, {"stage": 3, "swim": 0}))
+    assert len(ev) == 1 and ev[0].startswith(STOP_SETTLED_MARK) and "3 stage and 0 swim step(s)" in ev[0]
+    assert core.positions_steps() == {"stage": kept + 3, "swim": 0}
+    assert core.reading("stage", 9.0).position_steps == kept + 3
+    # The next trajectory starts from where the motors are: its first chunk says so.
+    n = len(sink.chunks)
+    r = core.submit(traj(x0_m=(kept + 3) * 1e-5, depth_m=0.001), now_s=1.1)
+    assert r.accepted, r.message
+    run(core, sink, 1.1, 4.0)
+    first = [c for _, c in sink.chunks[n:] if c.motor == "stage"][0]
+    assert first.position_before == kept + 3
+    assert core.reading("stage", 9.0).position_steps == kept + 3 + 100
+
+
+def test_an_abort_in_time_settles_the_stop_without_changing_the_count():
+    core, sink, _ = _stopped_mid_insertion()
+    _, at, tid = sink.aborts[-1]
+    kept = core.positions_steps()
+    ev = core.confirm_stop(StopReport(at, tid, {"stage": 0, "swim": 0}, {"stage": 0, "swim": 0}))
+    assert ev == [f"{STOP_SETTLED_MARK} the hardware stopped at the cut at t = {at:.3f} s"]
+    assert core.positions_steps() == kept
+    # A second report of the same stop changes nothing.
+    assert core.confirm_stop(StopReport(at, tid, {"stage": 2, "swim": 0}, {"stage": 2, "swim": 0}))[0].endswith(
+        "the commanded count is kept")
+    assert core.positions_steps() == kept
+
+
+def test_no_report_within_the_timeout_keeps_the_count_and_lets_the_rig_move():
+    core, sink, _ = _stopped_mid_insertion()
+    kept = core.positions_steps()["stage"]
+    assert core.tick(1.0 + STOP_CONFIRM_TIMEOUT_S - 0.01) == []
+    ev = core.tick(1.0 + STOP_CONFIRM_TIMEOUT_S)
+    assert len(ev) == 1 and ev[0].startswith(STOP_SETTLED_MARK) and "no report from the hardware" in ev[0]
+    assert core.positions_steps()["stage"] == kept
+    assert core.submit(traj(x0_m=kept * 1e-5, depth_m=0.001), now_s=1.6).accepted
+
+
+def test_a_later_stop_while_waiting_is_covered_by_the_first_report():
+    # The watchdog stops at 1.0 s, an e-stop follows at 1.01 s before the hardware reported.
+    # Its cut is later than the first: every step past it is also past the first cut, so
+    # the first report alone is counted (3 steps), not 3 + 1.
+    core, sink, _ = _stopped_mid_insertion()
+    _, at1, tid = sink.aborts[-1]
+    kept = core.positions_steps()["stage"]
+    core.estop(1.01)
+    _, at2, _ = sink.aborts[-1]
+    assert at2 > at1
+    assert core.confirm_stop(StopReport(at1, tid, {"stage": 3, "swim": 0}, {"stage": 3, "swim": 0}))
+    assert core.confirm_stop(StopReport(at2, tid, {"stage": 1, "swim": 0}, {"stage": 1, "swim": 0})) == []
+    assert core.positions_steps()["stage"] == kept + 3
+
+
+def test_a_backend_that_cuts_in_process_settles_every_stop_at_once():
+    core, sink = make()
+    assert core.submit(traj(), now_s=0.0).accepted
+    run(core, sink, 0.0, 1.0)
+    events = core.estop(1.0)
+    assert len(events) == 2 and events[1].startswith(STOP_SETTLED_MARK)

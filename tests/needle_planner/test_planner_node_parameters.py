@@ -30,3 +30,13 @@ def test_integer_parameter_range() -> None:
     assert check_parameter("min_trajectory_subscribers", 0) == "min_trajectory_subscribers: 0 is outside 1..16"
     assert check_parameter("min_trajectory_subscribers", 2.5) == "min_trajectory_subscribers: got 2.5, expected an integer"
     assert check_parameter("min_trajectory_subscribers", 3) is None
+
+
+def test_the_planner_reads_the_drivers_stop_events_by_the_drivers_own_marks() -> None:
+    # The planner does not import the driver (separate packages): its copies of the marks
+    # must be the texts the driver's core sends, and it waits longer than the driver does.
+    from needle_driver import core
+    from needle_planner import node
+
+    assert node.STOP_SETTLED_MARK == core.STOP_SETTLED_MARK
+    assert node.RESUME_MAX_WAIT_S > core.STOP_CONFIRM_TIMEOUT_S

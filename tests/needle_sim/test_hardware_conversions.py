@@ -9,9 +9,16 @@ import pytest
 from needle_core.motor_sim import HardwareModel
 from needle_core.profiles import load_profile
 from needle_driver.backends import OutgoingChunk
-from needle_driver.conversions import abort_to_msg, chunk_to_msg, s_to_time, time_to_s
+from needle_driver.conversions import abort_to_msg, chunk_to_msg, s_to_time, stop_report_from_msg, time_to_s
 from needle_interfaces.msg import StageLoad
-from needle_sim.hardware_conversions import abort_from_msg, chunk_from_msg, diagnostics_msg, executed_msg, load_from_msg
+from needle_sim.hardware_conversions import (
+    abort_done_msg,
+    abort_from_msg,
+    chunk_from_msg,
+    diagnostics_msg,
+    executed_msg,
+    load_from_msg,
+)
 
 PROFILE = load_profile("prototype")
 
@@ -76,3 +83,31 @@ def test_reused_joint_state_messages_carry_each_tick():
         assert list(executed.velocity) == [v, 0.0] and list(executed.effort) == [0.0, 0.0]
         assert joints == joint_state_msg(hw.joint_sample(), stamp=joints.header.stamp)
         assert executed == executed_msg(hw, stamp=executed.header.stamp)
+
+
+def test_a_late_abort_report_reaches_the_driver_as_the_steps_past_the_cut():
+    # The hardware ran stage steps 1.000 .. 1.006 s (+1 each) and swim steps at 1.0045 (-1)
+    # and 1.0055 (-1) before the abort for t >= 1.004 arrived: 3 stage and 2 swim steps past it.
+    hw = HardwareModel(profile=PROFILE)
+    stage = OutgoingChunk("stage", 5, 0, False, 1.0, np.arange(10) * 1e-3, np.ones(10, dtype=np.int8), 0, 10,
+                          2e-5, PROFILE.stage.timing)
+    swim = OutgoingChunk("swim", 5, 0, False, 1.0045, np.array([0.0, 1e-3]), np.array([-1, -1], dtype=np.int8),
+                         0, -2, 2e-5, PROFILE.swim.timing)
+    for c in (stage, swim):
+        assert hw.receive(chunk_from_msg(chunk_to_msg(c, stamp=s_to_time(0.0))), now_s=0.0) == []
+    hw.advance(1.0065)
+    at_s, tid = abort_from_msg(abort_to_msg(1.004, 5))
+    report = stop_report_from_msg(abort_done_msg(at_s, tid, hw.abort(at_s=at_s, trajectory_id=tid)))
+    assert report.trajectory_id == 5 and abs(report.at_s - 1.004) < 1e-9
+    assert dict(report.late_net_steps) == {"stage": 3, "swim": -2}
+    assert dict(report.late_steps) == {"stage": 3, "swim": 2}
+
+
+def test_a_malformed_stop_report_names_its_field():
+    msg = abort_done_msg(1.0, 2, HardwareModel(profile=PROFILE).abort(at_s=1.0, trajectory_id=2))
+    msg.effort = [0.5, 0.0]
+    with pytest.raises(ValueError, match=r"effort\[stage\]: got 0.5"):
+        stop_report_from_msg(msg)
+    msg.effort = [0.0]
+    with pytest.raises(ValueError, match="effort: 1 values for 2 names"):
+        stop_report_from_msg(msg)

@@ -102,6 +102,9 @@ class BackendOptions:
     publish_chunk: Callable[[OutgoingChunk], None] | None = None
     publish_abort: Callable[[float, int], None] | None = None
     subscriber_count: Callable[[], int] | None = None
+    stop_reports: bool = False
+    """``sim``: hardware_sim reports each abort (``/needle/step_abort_done``) and the node hands
+    the reports to :meth:`DriverCore.confirm_stop`."""
     lines: Mapping[str, tuple[int | str, int | str]] = field(default_factory=dict)
 
 
@@ -111,6 +114,9 @@ class StepperBackend(Protocol):
     name: str
     min_step_spacing_s: float
     """Smallest step spacing the backend can emit faithfully (s); 0 if only the sample grid bounds it."""
+    confirms_stops: bool
+    """True if the hardware, not this process, makes the cut of an abort and reports afterwards
+    what ran past it; the driver then waits for that report before it moves again."""
 
     def open(self) -> None:
         """Acquire the device; raise BackendError saying what is missing."""

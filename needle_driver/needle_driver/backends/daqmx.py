@@ -39,6 +39,7 @@ class DaqmxBackend:
 
     name = "daqmx"
     min_step_spacing_s = 0.0  # hardware-timed: the sample grid is the only bound
+    confirms_stops = False  # the cut is made here, in the buffer this process writes
 
     def __init__(self, options: BackendOptions) -> None:
         self._options = options

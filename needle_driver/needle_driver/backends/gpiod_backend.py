@@ -48,6 +48,7 @@ class GpiodBackend:
 
     name = "gpiod"
     min_step_spacing_s = GPIOD_MIN_STEP_SPACING_S
+    confirms_stops = False  # the cut is made here, in the buffer this process writes
 
     def __init__(self, options: BackendOptions) -> None:
         self._options = options

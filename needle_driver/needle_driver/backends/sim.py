@@ -22,6 +22,8 @@ class SimBackend:
         self._options = options
         self.sent = 0
         self.streaming = False
+        # hardware_sim makes the cut itself, on the abort's arrival: it reports what ran past it.
+        self.confirms_stops = bool(options.stop_reports)
 
     def open(self) -> None:
         if self._options.publish_chunk is None or self._options.publish_abort is None:
