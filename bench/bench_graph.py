@@ -14,10 +14,11 @@ closed loop
     (``control_rate_hz`` 200, ``replan_period_s`` at its lower limit) and
     tissue_sim publishing at 500 Hz: for every correction trajectory received
     here (a subscriber beside the driver's, on the same host), the latency
-    from the tip pose it was computed from (the newest tip pose published
+    from the tip pose it was computed from (the newest tip pose received
     before the planner's decision instant ``header.stamp - splice_lead_s``)
     to its arrival: ``e2e`` = arrival - tip-pose stamp; ``decision`` =
-    arrival - decision instant. p50/p99 (ms), the ratio of e2e p50 to the
+    arrival - decision instant. Arrivals are the middleware's reception
+    stamps in this process, not when its own executor ran the callback. p50/p99 (ms), the ratio of e2e p50 to the
     floor's p50, and the correction rate sustained vs the one configured.
 real-time factor
     The graph on ``use_sim_time`` driven by tests/faults/peers/sim_clock.py:

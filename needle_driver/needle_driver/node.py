@@ -28,6 +28,7 @@ from trajectory_msgs.msg import JointTrajectory
 from needle_core.actuation import JointTrajectoryData
 from needle_core.clock_watch import ClockWatch
 from needle_core.errors import NeedleError
+from needle_core.lifeline import LifelineWatch, lifeline_name
 from needle_core.profiles import load_profile
 from needle_interfaces.msg import StepPulseTrain
 
@@ -167,6 +168,8 @@ class DriverNode(LifecycleNode):
         ``header.stamp`` if later than now + ``lead_s``. With ``source_lease_s`` > 0
         the subscription requests AUTOMATIC liveliness with that lease: the
         publisher must offer a lease no longer (else DDS never connects them).
+        The publishing node's lifeline (``needle_core.lifeline``), when it runs on
+        this host, is watched too: its process ending trips the watchdog at once.
     /needle/step_abort_done : sensor_msgs/JointState (reliable; backend ``sim``)
         hardware_sim's report of each abort: steps that ran past the cut join the
         commanded count (``DriverCore.confirm_stop``); until it comes (at most
@@ -229,6 +232,16 @@ class DriverNode(LifecycleNode):
         self._clock_watch = ClockWatch()
         self._clock_note = ""
         self.create_timer(CLOCK_CHECK_PERIOD_S, self._check_clock, clock=Clock(clock_type=ClockType.STEADY_TIME))
+        # The running trajectory's publisher, by node, and its lifeline if it runs on this host:
+        # a process that ends (kill -9 too) closes it, and the watchdog trips at once.
+        self._source_names: dict[bytes, str] = {}  # publisher GID (16 bytes) -> node's full name
+        self._running_source = ""
+        self._lifeline_notes: set[str] = set()
+        self._lifelines = LifelineWatch(self._on_lifeline_closed)
+
+    def destroy_node(self) -> None:
+        self._lifelines.close()
+        super().destroy_node()
 
     # ------------------------------------------------------------- parameters
     def _on_set_parameters(self, params: list[Any]) -> SetParametersResult:
@@ -422,16 +435,56 @@ class DriverNode(LifecycleNode):
         for e in core.confirm_stop(report):
             self._event(e, level="warning" if "past the cut" in e else "info")
 
-    def _on_trajectory(self, msg: JointTrajectory) -> None:
+    def _on_trajectory(self, msg: JointTrajectory, info: Any) -> None:
         # The conversion reads only the message: it runs before the core lock is taken.
         try:
             traj: JointTrajectoryData | str = trajectory_from_msg(msg)
         except (ValueError, TypeError) as exc:
             traj = f"rejected: malformed JointTrajectory ({exc})"
-        self._submit(traj, start_from_msg(msg))
+        gid = info.get("publisher_gid") if isinstance(info, dict) else None
+        sender = bytes(gid["data"])[:16] if isinstance(gid, dict) and "data" in gid else b""
+        self._submit(traj, start_from_msg(msg), sender)
+
+    def _source_name(self, sender: bytes) -> str:
+        """The full name of the node whose publisher has GID ``sender`` ('' if not in the graph)."""
+        name = self._source_names.get(sender)
+        if name is None and sender:
+            for ep in self.get_publishers_info_by_topic(TRAJECTORY_TOPIC):
+                if bytes(ep.endpoint_gid)[:16] == sender:
+                    ns = ep.node_namespace.rstrip("/")
+                    name = self._source_names[sender] = f"{ns}/{ep.node_name}"
+                    break
+        return name or ""
+
+    def _watch_source(self, sender: bytes) -> None:
+        """The running trajectory came from ``sender``: watch its lifeline (once per node)."""
+        name = self._source_name(sender)
+        self._running_source = name
+        if not name:
+            return
+        line = lifeline_name(name, domain_id=self.context.get_domain_id())
+        if self._lifelines.watching(line):
+            return
+        problem = self._lifelines.watch(line)
+        if problem and name not in self._lifeline_notes:
+            self._lifeline_notes.add(name)
+            self.get_logger().info(f"trajectory source {name}: no lifeline ({problem}); its DDS lease alone is watched")
+        elif not problem:
+            self._lifeline_notes.discard(name)
+            self.get_logger().info(f"trajectory source {name}: watching its lifeline")
+
+    @_first
+    def _on_lifeline_closed(self, line: str) -> None:
+        # On the lifeline thread: the kernel closed the socket of a process that ended.
+        core, source = self.core, self._running_source
+        if core is None or not source or line != lifeline_name(source, domain_id=self.context.get_domain_id()):
+            return
+        for e in core.source_lost(self._now_s(), reason=f"the trajectory publisher {source} ended (its process "
+                                                          f"closed its lifeline)"):
+            self._event(e, level="warning")
 
     @_locked
-    def _submit(self, traj: JointTrajectoryData | str, start_s: float | None) -> None:
+    def _submit(self, traj: JointTrajectoryData | str, start_s: float | None, sender: bytes = b"") -> None:
         core = self.core
         if core is None:
             return
@@ -447,6 +500,8 @@ class DriverNode(LifecycleNode):
             self._event(text, level="error")
             return
         spliced = result.spliced
+        if result.accepted:
+            self._watch_source(sender)
         # A closed loop splices up to hundreds of times a second: each one is on
         # /needle/driver_events, but the log and /diagnostics get at most SPLICE_NOTE_PERIOD_S of them.
         self._event(result.message, level="splice" if spliced else "info" if result.accepted else "warning")

@@ -19,6 +19,7 @@ from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import Point, PoseStamped
 from needle_core.clock_watch import ClockWatch
 from needle_core.errors import NeedleError
+from needle_core.lifeline import Lifeline, lifeline_name
 from needle_core.planning import Planner, PlannerConfig, STRATEGIES
 from needle_core.planning.closed_loop import ControllerConfig, InsertionController, Observation, StepOutput
 from needle_interfaces.action import Insert
@@ -224,6 +225,13 @@ class PlannerNode(Node):
         self._traj_pub = self.create_publisher(
             JointTrajectory, "/needle/joint_trajectory", traj_qos,
             event_callbacks=PublisherEventCallbacks(matched=self._on_matched))
+        # On this host the driver also watches this process's lifeline (a Unix socket the kernel
+        # closes when the process ends, kill -9 included): it sees a death at once, where the
+        # lease above takes its whole length (and remains the watch across hosts).
+        self._lifeline = Lifeline(lifeline_name(self.get_fully_qualified_name(),
+                                                domain_id=self.context.get_domain_id()))
+        if self._lifeline.problem:
+            self.get_logger().warning(f"{self._lifeline.problem}; the driver watches the DDS lease alone")
         self.create_service(PlanInsertion, "/needle/plan", self._on_plan, callback_group=reentrant)
         self._action = ActionServer(
             self, Insert, "/needle/insert", self._execute, callback_group=reentrant,
@@ -297,6 +305,10 @@ class PlannerNode(Node):
         if run is not None:
             # A due correction is computed now, from this pose, not at the next control tick.
             run.advance(feedback=False, only_if_due=True)
+
+    def destroy_node(self) -> None:
+        self._lifeline.close()
+        super().destroy_node()
 
     def _on_driver_event(self, msg: String) -> None:
         if msg.data.startswith(STOP_SETTLED_MARK):

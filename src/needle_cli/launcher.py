@@ -72,8 +72,8 @@ def graph_spec(
     thrust_model: str | None = None,
     noise_sigma_m: float | None = None,
     seed: int | None = None,
-    source_lease_s: float = 0.04,
-    liveliness_lease_s: float = 0.04,
+    source_lease_s: float = 0.06,
+    liveliness_lease_s: float = 0.02,
     lead_s: float = 0.3,
 ) -> list[NodeSpec]:
     """The rig's nodes in start order. With ``backend='sim'`` the simulated
@@ -103,13 +103,16 @@ def graph_spec(
         if seed is not None:
             ts["seed"] = seed
         specs.append(NodeSpec("tissue_sim", "needle_sim", "tissue_sim", ts, ("topic:/needle/tip_pose",)))
-    # The driver watches the planner's liveliness lease (the planner offers liveliness_lease_s,
-    # the driver requests source_lease_s >= it), so a killed planner stops the pulses within
-    # the lease + the abort margin. Fast DDS times the loss by the lease the reader requests,
-    # so the two are equal. 40 ms: with 20 ms (32 ms from a kill to the last pulse) the lease
-    # also expired with the planner alive in 3 of 5 fault tests on this 2-core machine, and
-    # 50 ms gave 55 ms. Such an expiry holds the motors; the planner then re-plans from rest
-    # (max_watchdog_resumes).
+    # Two watches on the planner. On this host its lifeline (needle_core.lifeline): the kernel
+    # closes it the moment the process ends, kill -9 included, and the driver stops the pulses
+    # then. Across hosts, or for a planner alive but frozen, the DDS liveliness lease: the
+    # planner offers liveliness_lease_s and the driver requests source_lease_s >= it. Fast DDS
+    # reports a loss when no assertion came for the lease the *reader* requests; the writer
+    # asserts every 2/3 of the lease it *offers* (rmw_fastrtps). 20 ms offered (an assertion
+    # every 13 ms) and 60 ms requested: a living planner is taken for dead only if its
+    # assertions pause for 47 ms. With both at 40 ms a 13 ms pause was enough, which happened
+    # several times per insertion under make bench. Such an expiry holds the motors; the
+    # planner then re-plans from rest (max_watchdog_resumes).
     # Chunks go out lead_s ahead: 0.3 s rides out the stalls of a busy 2-core machine.
     specs.append(
         NodeSpec(

@@ -147,7 +147,12 @@ def trajectory_source_qos() -> Any:
 
 # ----------------------------------------------------------------------------- taps
 class Tap:
-    """Every message of one topic, with the wall time (``time.time()``) it arrived."""
+    """Every message of one topic, with the wall time it arrived.
+
+    The time is the middleware's reception stamp (system clock, the base of ``time.time()``),
+    not the moment this process's executor ran the callback: a busy test process must not be
+    taken for a slow graph. ``time.time()`` at the callback where the middleware gives none.
+    """
 
     def __init__(self, node: Any, msg_type: Any, topic: str, *, reliable: bool, depth: int = 2000) -> None:
         from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -163,8 +168,9 @@ class Tap:
         self._listeners: list[Callable[[float, Any], None]] = []
         self.sub = node.create_subscription(msg_type, topic, self._put, qos)
 
-    def _put(self, msg: Any) -> None:
-        t = time.time()
+    def _put(self, msg: Any, info: Any) -> None:
+        received_ns = info.get("received_timestamp") if isinstance(info, dict) else None
+        t = received_ns * 1e-9 if received_ns else time.time()
         with self._lock:
             self.items.append((t, msg))
             listeners = list(self._listeners)

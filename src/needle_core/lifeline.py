@@ -1,0 +1,211 @@
+"""Process lifelines: a same-host process's death seen at once, not after a lease.
+
+A DDS liveliness lease can only see a killed publisher after the lease runs out,
+and a lease short enough for a 50 ms stop is also short enough to expire when a
+living process is starved of CPU for a moment. On one host the kernel knows at
+once: when a process ends, however it ends (``kill -9`` included), it closes its
+sockets. A :class:`Lifeline` is a listening Unix socket in Linux's abstract
+namespace, named after the ROS domain and the node; a :class:`LifelineWatch`
+connects to the lifelines it is told about and calls back, from its own thread,
+the moment one of them closes. Nothing is ever sent on the connections.
+
+Where abstract sockets do not exist (not Linux), or the name is taken, the
+lifeline is simply absent and the watcher falls back on whatever else it has
+(the driver: the DDS lease).
+"""
+
+from __future__ import annotations
+
+import os
+import selectors
+import socket
+import sys
+import threading
+from typing import Callable
+
+__all__ = ["lifeline_name", "Lifeline", "LifelineWatch", "SUPPORTED"]
+
+SUPPORTED = sys.platform.startswith("linux")
+"""Abstract-namespace Unix sockets (vanish with their process, no file to clean up) are Linux-only."""
+
+
+def lifeline_name(node_fqn: str, *, domain_id: int | None = None) -> str:
+    """The lifeline of node ``node_fqn`` (``/planner``) on ROS domain ``domain_id`` (default: ``ROS_DOMAIN_ID``)."""
+    if domain_id is None:
+        try:
+            domain_id = int(os.environ.get("ROS_DOMAIN_ID", "0") or "0")
+        except ValueError:
+            domain_id = 0
+    return f"needle-lifeline/{domain_id}{node_fqn if node_fqn.startswith('/') else '/' + node_fqn}"
+
+
+def _address(name: str) -> bytes:
+    return b"\0" + name.encode()
+
+
+class Lifeline:
+    """Held by a process whose death others must see at once; closes with it.
+
+    Parameters
+    ----------
+    name : str
+        From :func:`lifeline_name`.
+
+    Attributes
+    ----------
+    problem : str
+        '' if the lifeline is up, else why not (the caller logs it; nothing fails).
+    """
+
+    def __init__(self, name: str) -> None:
+        self.name = name
+        self.problem = ""
+        self._sock: socket.socket | None = None
+        self._sel = selectors.DefaultSelector()
+        self._closing = False
+        if not SUPPORTED:
+            self.problem = f"lifeline {name}: abstract Unix sockets need Linux (platform {sys.platform})"
+            return
+        sock = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
+        try:
+            sock.bind(_address(name))
+            sock.listen(16)
+        except OSError as exc:
+            sock.close()
+            self.problem = f"lifeline {name}: {exc.strerror or exc} (another process of that name?)"
+            return
+        sock.setblocking(False)
+        self._sock = sock
+        self._sel.register(sock, selectors.EVENT_READ)
+        self._thread = threading.Thread(target=self._serve, name="lifeline", daemon=True)
+        self._thread.start()
+
+    @property
+    def up(self) -> bool:
+        return self._sock is not None
+
+    def _serve(self) -> None:
+        # Accept watchers and keep their connections open; close the ones a watcher closed.
+        while not self._closing:
+            try:
+                ready = self._sel.select(timeout=0.5)
+            except (OSError, ValueError):
+                return
+            for key, _ in ready:
+                s = key.fileobj
+                assert isinstance(s, socket.socket)
+                if s is self._sock:
+                    try:
+                        conn, _addr = s.accept()
+                    except OSError:
+                        continue
+                    conn.setblocking(False)
+                    self._sel.register(conn, selectors.EVENT_READ)
+                    continue
+                try:
+                    data = s.recv(64)
+                except OSError:
+                    data = b""
+                if not data:
+                    self._sel.unregister(s)
+                    s.close()
+
+    def close(self) -> None:
+        """Close the lifeline (a normal shutdown): every watcher sees it end."""
+        self._closing = True
+        for key in list(self._sel.get_map().values()):
+            s = key.fileobj
+            if isinstance(s, socket.socket):
+                s.close()
+        self._sock = None
+        self._sel.close()
+
+
+class LifelineWatch:
+    """Connects to lifelines and calls ``on_closed(name)`` from its thread when one closes.
+
+    Parameters
+    ----------
+    on_closed : callable
+        Called once per watched lifeline that closes, on the watch thread.
+    """
+
+    def __init__(self, on_closed: Callable[[str], None]) -> None:
+        self._on_closed = on_closed
+        self._sel = selectors.DefaultSelector()
+        self._lock = threading.Lock()
+        self._names: dict[str, socket.socket] = {}
+        self._wake_r, self._wake_w = socket.socketpair()
+        self._wake_r.setblocking(False)
+        self._sel.register(self._wake_r, selectors.EVENT_READ)
+        self._closing = False
+        self._thread = threading.Thread(target=self._run, name="lifeline-watch", daemon=True)
+        self._thread.start()
+
+    def watching(self, name: str) -> bool:
+        with self._lock:
+            return name in self._names
+
+    def watch(self, name: str) -> str:
+        """Watch lifeline ``name``; '' once watched (or already), else why it cannot be."""
+        if not SUPPORTED:
+            return f"lifeline {name}: abstract Unix sockets need Linux"
+        with self._lock:
+            if name in self._names:
+                return ""
+            sock = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
+            try:
+                sock.connect(_address(name))
+            except OSError as exc:
+                sock.close()
+                return f"lifeline {name}: {exc.strerror or exc}"
+            sock.setblocking(False)
+            self._names[name] = sock
+            self._sel.register(sock, selectors.EVENT_READ, name)
+        self._wake_w.send(b"w")
+        return ""
+
+    def _run(self) -> None:
+        while not self._closing:
+            try:
+                ready = self._sel.select(timeout=0.5)
+            except (OSError, ValueError):
+                return
+            for key, _ in ready:
+                s = key.fileobj
+                assert isinstance(s, socket.socket)
+                if s is self._wake_r:
+                    try:
+                        s.recv(256)
+                    except OSError:
+                        pass
+                    continue
+                try:
+                    data = s.recv(64)
+                except BlockingIOError:
+                    continue
+                except OSError:
+                    data = b""
+                if data:
+                    continue  # nothing is ever sent; ignore
+                name = str(key.data)
+                with self._lock:
+                    self._sel.unregister(s)
+                    s.close()
+                    self._names.pop(name, None)
+                self._on_closed(name)
+
+    def close(self) -> None:
+        self._closing = True
+        try:
+            self._wake_w.send(b"x")
+        except OSError:
+            pass
+        self._thread.join(timeout=2.0)
+        with self._lock:
+            for s in self._names.values():
+                s.close()
+            self._names.clear()
+        self._wake_r.close()
+        self._wake_w.close()
+        self._sel.close()
