@@ -43,6 +43,16 @@ def _address(name: str) -> bytes:
     return b"\0" + name.encode()
 
 
+def _peer_closed(s: socket.socket) -> bool:
+    """True if the other end closed ``s`` (nothing is ever sent on a lifeline: data is ignored)."""
+    try:
+        return not s.recv(64)
+    except BlockingIOError:
+        return False
+    except OSError:
+        return True
+
+
 class Lifeline:
     """Held by a process whose death others must see at once; closes with it.
 
@@ -102,11 +112,7 @@ class Lifeline:
                     conn.setblocking(False)
                     self._sel.register(conn, selectors.EVENT_READ)
                     continue
-                try:
-                    data = s.recv(64)
-                except OSError:
-                    data = b""
-                if not data:
+                if _peer_closed(s):
                     self._sel.unregister(s)
                     s.close()
 
@@ -180,14 +186,8 @@ class LifelineWatch:
                     except OSError:
                         pass
                     continue
-                try:
-                    data = s.recv(64)
-                except BlockingIOError:
+                if not _peer_closed(s):
                     continue
-                except OSError:
-                    data = b""
-                if data:
-                    continue  # nothing is ever sent; ignore
                 name = str(key.data)
                 with self._lock:
                     self._sel.unregister(s)
