@@ -10,9 +10,13 @@ process, is the round trip of a Trigger call to the same node (``/needle/reset``
 figures are reported as ratios against it.
 
 A second figure: the watchdog after ``kill -9`` of the trajectory's publisher.
-A peer process offering a 20 ms DDS liveliness lease publishes the insertion and
-is killed mid-way; the driver runs with ``source_lease_s:=0.03``. The latency is
-the last pulse left standing minus the moment of the kill.
+A peer process publishes the insertion and is killed mid-way; the latency is the
+last pulse left standing minus the moment of the kill. The peer offers the
+launcher's DDS liveliness lease (50 ms) and the driver requests the launcher's
+``source_lease_s`` (150 ms). Two cases, three kills each: ``kill9_lifeline`` with
+the peer holding a lifeline (``needle_core.lifeline``, as the planner does: a
+death on this host is seen at once), ``kill9_lease`` without (a publisher on
+another host: only the lease sees it).
 
 Run: ``.venv/bin/python bench/bench_driver.py`` (prints the figures as JSON).
 """
@@ -34,12 +38,13 @@ sys.path.insert(0, str(ROOT / "tests" / "needle_driver"))
 
 __all__ = ["run"]
 
-LEASE_S = 0.02  # offered by the trajectory publisher
-REQUESTED_LEASE_S = 0.03  # requested by the driver (source_lease_s)
+LEASE_S = 0.05  # offered by the trajectory publisher (the launcher's liveliness_lease_s)
+REQUESTED_LEASE_S = 0.15  # requested by the driver (the launcher's source_lease_s)
 PEER = """
 import sys
 sys.path.insert(0, {tests!r})
 import rclpy
+from needle_core.lifeline import Lifeline, lifeline_name
 from rclpy.duration import Duration
 from rclpy.qos import LivelinessPolicy, QoSProfile, ReliabilityPolicy
 from trajectory_msgs.msg import JointTrajectory
@@ -47,6 +52,8 @@ from malformed import valid
 
 rclpy.init()
 node = rclpy.create_node("bench_peer")
+line = Lifeline(lifeline_name(node.get_fully_qualified_name(), domain_id=node.context.get_domain_id())) \
+    if sys.argv[2] == "lifeline" else None
 qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE, liveliness=LivelinessPolicy.AUTOMATIC,
                  liveliness_lease_duration=Duration(seconds={lease}))
 pub = node.create_publisher(JointTrajectory, "/needle/joint_trajectory", qos)
@@ -173,39 +180,40 @@ def run(rounds: int = 5) -> dict[str, float]:
                  what="the reconfigured driver's pulses matched")
         script = Path(tmp) / "bench_peer.py"
         script.write_text(PEER.format(tests=str(ROOT / "tests" / "needle_driver"), lease=LEASE_S))
-        kills: list[float] = []
+        kills: dict[str, list[float]] = {"lifeline": [], "lease": []}
         spurious = 0
-        attempts = 0
-        while len(kills) < 3 and attempts < 8:
-            attempts += 1
-            _timed_call(g, reset)
-            start = stage_steps()
-            n_events = len(events)
-            peer = g.spawn_python(script, f"{commanded_steps() * 1e-5:.9f}", name="bench_peer")
+        for mode, got in kills.items():
+            attempts = 0
+            while len(got) < 3 and attempts < 8:
+                attempts += 1
+                _timed_call(g, reset)
+                start = stage_steps()
+                n_events = len(events)
+                peer = g.spawn_python(script, f"{commanded_steps() * 1e-5:.9f}", mode, name=f"bench_peer_{mode}")
 
-            def moving_or_tripped() -> str:
-                if any("watchdog" in e for e in events[n_events:]):
-                    return "tripped"
-                return "moving" if stage_steps() > start + 100 else ""
+                def moving_or_tripped() -> str:
+                    if any("watchdog" in e for e in events[n_events:]):
+                        return "tripped"
+                    return "moving" if stage_steps() > start + 100 else ""
 
-            state = wait_for(moving_or_tripped, timeout_s=20.0, what="the stage moving (peer)")
-            if state == "tripped":
-                # The lease expired while the peer was alive (a loaded host): count it, retry.
-                spurious += 1
+                state = wait_for(moving_or_tripped, timeout_s=20.0, what="the stage moving (peer)")
+                if state == "tripped":
+                    # The lease expired while the peer was alive (a loaded host): count it, retry.
+                    spurious += 1
+                    peer.stop()
+                    wait_for(lambda: _settled(executed), timeout_s=5.0, what="the stage at rest")
+                    continue
+                n_abort = len(aborts)
+                t_kill = time.time()
+                peer.signal(9)
+                wait_for(lambda: len(aborts) > n_abort, timeout_s=5.0, what="the watchdog's abort")
+                cut = _t(aborts[-1].stamp)
+                _quiet(pulses, wait_for)
+                steps = [_t(p.start_time) + off for p in pulses for off in p.step_offsets]
+                emitted = [x for x in steps if x < cut]
+                got.append(max(emitted) - t_kill)
                 peer.stop()
                 wait_for(lambda: _settled(executed), timeout_s=5.0, what="the stage at rest")
-                continue
-            n_abort = len(aborts)
-            t_kill = time.time()
-            peer.signal(9)
-            wait_for(lambda: len(aborts) > n_abort, timeout_s=5.0, what="the watchdog's abort")
-            cut = _t(aborts[-1].stamp)
-            _quiet(pulses, wait_for)
-            steps = [_t(p.start_time) + off for p in pulses for off in p.step_offsets]
-            emitted = [x for x in steps if x < cut]
-            kills.append(max(emitted) - t_kill)
-            peer.stop()
-            wait_for(lambda: _settled(executed), timeout_s=5.0, what="the stage at rest")
         base = statistics.median(rtts)
         lat = [x for x in latencies if math.isfinite(x)]
         return {
@@ -216,10 +224,13 @@ def run(rounds: int = 5) -> dict[str, float]:
             "estop_to_abort_cut_median_s": statistics.median(cuts),
             "ratio_median_latency_to_rtt": statistics.median(lat) / base,
             "ratio_max_latency_to_rtt": max(lat) / base,
-            "kill9_to_last_pulse_median_s": statistics.median(kills),
-            "kill9_to_last_pulse_max_s": max(kills),
-            "ratio_kill9_median_to_rtt": statistics.median(kills) / base,
-            "kill9_rounds": float(len(kills)),
+            "kill9_lifeline_to_last_pulse_median_s": statistics.median(kills["lifeline"]),
+            "kill9_lifeline_to_last_pulse_max_s": max(kills["lifeline"]),
+            "ratio_kill9_lifeline_median_to_rtt": statistics.median(kills["lifeline"]) / base,
+            "kill9_lease_to_last_pulse_median_s": statistics.median(kills["lease"]),
+            "kill9_lease_to_last_pulse_max_s": max(kills["lease"]),
+            "ratio_kill9_lease_median_to_rtt": statistics.median(kills["lease"]) / base,
+            "kill9_rounds": float(len(kills["lifeline"]) + len(kills["lease"])),
             "spurious_lease_trips": float(spurious),
         }
 

@@ -146,13 +146,19 @@ class PlannerNode(Node):
     -------------
     /needle/motor_states (sensor_msgs/JointState: the driver's commanded steps, which goals are planned from), /needle/joint_states (sensor_msgs/JointState), /needle/tip_pose
     (geometry_msgs/PoseStamped), /diagnostics (diagnostic_msgs/DiagnosticArray:
-    status 'driver', key 'estop_latched').
+    status 'driver', key 'estop_latched'), /needle/driver_events (std_msgs/String: the driver's
+    stops, and its 'stop settled:' event a watchdog re-plan waits for).
 
     Publications
     ------------
     /needle/joint_trajectory (trajectory_msgs/JointTrajectory, reliable, depth 10):
     positions and velocities at every point; header.stamp is the trajectory's
     start, and a trajectory replaces the running one from that instant.
+
+    Lifeline
+    --------
+    ``needle-lifeline/<domain>/<node>`` (``needle_core.lifeline``): a Unix socket the
+    kernel closes when this process ends, which the driver on this host watches.
 
     Services
     --------
@@ -569,9 +575,9 @@ class _GoalRun:
 
     def _may_resume(self, t_s: float) -> bool:
         """The motors have settled and the driver's count is final (or it is past waiting for)."""
-        settled = self.node._stops_settled > self._settled_base
-        return t_s >= self._resume_at_s and (settled or t_s >= self._stopped_at_s + RESUME_MAX_WAIT_S) \
-            if self._resume_at_s is not None else False
+        if self._resume_at_s is None or t_s < self._resume_at_s:
+            return False
+        return self.node._stops_settled > self._settled_base or t_s >= self._stopped_at_s + RESUME_MAX_WAIT_S
 
     def _waiting(self) -> StepOutput:
         """The last output without its trajectory: nothing is published while the motors settle."""

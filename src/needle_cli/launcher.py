@@ -72,8 +72,8 @@ def graph_spec(
     thrust_model: str | None = None,
     noise_sigma_m: float | None = None,
     seed: int | None = None,
-    source_lease_s: float = 0.06,
-    liveliness_lease_s: float = 0.02,
+    source_lease_s: float = 0.15,
+    liveliness_lease_s: float = 0.05,
     lead_s: float = 0.3,
 ) -> list[NodeSpec]:
     """The rig's nodes in start order. With ``backend='sim'`` the simulated
@@ -108,11 +108,13 @@ def graph_spec(
     # then. Across hosts, or for a planner alive but frozen, the DDS liveliness lease: the
     # planner offers liveliness_lease_s and the driver requests source_lease_s >= it. Fast DDS
     # reports a loss when no assertion came for the lease the *reader* requests; the writer
-    # asserts every 2/3 of the lease it *offers* (rmw_fastrtps). 20 ms offered (an assertion
-    # every 13 ms) and 60 ms requested: a living planner is taken for dead only if its
-    # assertions pause for 47 ms. With both at 40 ms a 13 ms pause was enough, which happened
-    # several times per insertion under make bench. Such an expiry holds the motors; the
-    # planner then re-plans from rest (max_watchdog_resumes).
+    # asserts every 2/3 of the lease it *offers* (rmw_fastrtps). 50 ms offered (an assertion
+    # every 33 ms) and 150 ms requested: a living planner is taken for dead only if its
+    # assertions pause for 117 ms. With both at 40 ms a 13 ms pause was enough, which happened
+    # several times per insertion under make bench, and 20 / 60 ms still expired 3 times in
+    # make soak's 100 motions. Such an expiry stops the needle in the tissue and the planner
+    # re-plans from rest (max_watchdog_resumes); the lifeline, not the lease, meets the 50 ms
+    # bound for a killed planner.
     # Chunks go out lead_s ahead: 0.3 s rides out the stalls of a busy 2-core machine.
     specs.append(
         NodeSpec(

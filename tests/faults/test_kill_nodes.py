@@ -19,6 +19,7 @@ What each case proves (docs/reliability.md):
 
 from __future__ import annotations
 
+import inspect
 import os
 import signal
 import subprocess
@@ -30,6 +31,10 @@ import psutil
 import pytest
 
 from rig_harness import TARGET_XY_M, Rig, planner_param, ros_env, wait_for
+
+from needle_cli.launcher import graph_spec
+
+_LAUNCH_LEASE_S = float(inspect.signature(graph_spec).parameters["source_lease_s"].default)
 
 INSERT_S = 4.0
 WATCHDOG_BOUND_S = 0.05
@@ -119,9 +124,10 @@ def test_planner_frozen_the_driver_holds_and_the_insertion_resumes(make_rig: Cal
                  interval_s=0.005)
     finally:
         rig.kill("planner", signal.SIGCONT)
-    # the motors hold through the freeze: no step due from 0.12 s after it began to its end
-    # (the 50 ms lease the launcher gives the planner, the driver's 20 ms abort margin, slack)
-    during = [t for t, _, _ in rig.ledger.effective_steps() if t_stop + 0.12 < t < t_stop + 0.3]
+    # the motors hold through the freeze: no step due from the lease the driver requests (the
+    # launcher's source_lease_s) + the driver's 20 ms abort margin + 30 ms after it began, to its end
+    hold_from_s = _LAUNCH_LEASE_S + 0.02 + 0.03
+    during = [t for t, _, _ in rig.ledger.effective_steps() if t_stop + hold_from_s < t < t_stop + 0.3]
     assert not during, (
         f"driver: {len(during)} steps due while the planner was frozen, the last "
         f"{(during[-1] - t_stop) * 1000:.0f} ms after the freeze; watchdog events: "
