@@ -42,7 +42,7 @@ from .conversions import (
     start_from_msg,
     trajectory_from_msg,
 )
-from .core import LIMIT_POLICIES, DriverConfig, DriverCore
+from .core import LIMIT_POLICIES, DriverConfig, DriverCore, DriverPhase
 
 __all__ = ["DriverNode", "main", "PARAMETERS", "check_parameter", "TRAJECTORY_TOPIC"]
 
@@ -236,6 +236,7 @@ class DriverNode(LifecycleNode):
         # a process that ends (kill -9 too) closes it, and the watchdog trips at once.
         self._source_names: dict[bytes, str] = {}  # publisher GID (16 bytes) -> node's full name
         self._running_source = ""
+        self._running_sender = b""
         self._lifeline_notes: set[str] = set()
         self._lifelines = LifelineWatch(self._on_lifeline_closed)
 
@@ -450,14 +451,20 @@ class DriverNode(LifecycleNode):
         name = self._source_names.get(sender)
         if name is None and sender:
             for ep in self.get_publishers_info_by_topic(TRAJECTORY_TOPIC):
-                if bytes(ep.endpoint_gid)[:16] == sender:
+                # Until the publisher's ros_discovery_info arrives its node is "_NODE_NAME_UNKNOWN_".
+                if bytes(ep.endpoint_gid)[:16] == sender and not ep.node_name.startswith("_NODE_NAME_UNKNOWN"):
                     ns = ep.node_namespace.rstrip("/")
                     name = self._source_names[sender] = f"{ns}/{ep.node_name}"
                     break
         return name or ""
 
     def _watch_source(self, sender: bytes) -> None:
-        """The running trajectory came from ``sender``: watch its lifeline (once per node)."""
+        """The running trajectory came from ``sender``: watch its lifeline (once per node).
+
+        A publisher's node name reaches the graph (``ros_discovery_info``) after its data can:
+        an unknown sender is looked up again on every stream tick until it is known.
+        """
+        self._running_sender = sender
         name = self._source_name(sender)
         self._running_source = name
         if not name:
@@ -530,6 +537,8 @@ class DriverNode(LifecycleNode):
             self._event(e, level="warning")
         for e in core.tick(now):
             self._event(e)
+        if self._running_sender and not self._running_source and core.phase is DriverPhase.RUNNING:
+            self._watch_source(self._running_sender)
 
     @_locked
     def _publish_motor_states(self) -> None:
