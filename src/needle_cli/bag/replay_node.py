@@ -15,6 +15,9 @@ from .rosqos import adapted_qos, replay_publisher_qos
 __all__ = ["ReplayFeeder"]
 
 
+MATCH_SETTLE_S = 0.5  # as the planner's first trajectory waits after the newest subscriber match (s)
+
+
 def _wait(predicate: Callable[[], Any], *, timeout_s: float, what: str, check: Callable[[], None]) -> bool:
     """Poll until ``predicate``; False after ``timeout_s``; ``check`` raises if the node died."""
     gate = threading.Event()
@@ -92,6 +95,13 @@ class ReplayFeeder:
             self._subs[topic] = sub
             if not _wait(lambda: sub.get_publisher_count() >= 1, timeout_s=timeout_s, what=topic, check=check):
                 raise ReplayError(f"no match with the node's publisher on {topic} within {timeout_s:g} s")
+        # DDS matches the two ends one at a time: this side seeing the node's publisher does not
+        # mean the node's writer has matched this reader yet, and what it sends before that is
+        # lost (the first output of a replay went missing, and every later acknowledgement then
+        # waited out its timeout). The rig's rule: MATCH_SETTLE_S after the newest match.
+        settled_at = time.monotonic() + MATCH_SETTLE_S
+        _wait(lambda: time.monotonic() >= settled_at, timeout_s=MATCH_SETTLE_S + 1.0, what="the match to settle",
+              check=check)
 
     def _sink(self, topic: str) -> Callable[[bytes], None]:
         def on_output(data: bytes) -> None:
