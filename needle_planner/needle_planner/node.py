@@ -51,6 +51,14 @@ RESUME_WAIT_S = 0.1  # after a watchdog stop, the re-plan waits this long for th
 # the driver gives up waiting for that report after 0.5 s (its STOP_CONFIRM_TIMEOUT_S), so this bounds it.
 STOP_SETTLED_MARK = "stop settled:"
 RESUME_MAX_WAIT_S = 0.7
+# A goal that reached its target reports it once the driver has run its last trajectory: the driver
+# joins a correction after the steps it already sent (up to lead_s ahead), so the motion can end
+# after the plan did. The driver's events say so ("accepted trajectory", "... complete; holding
+# position"); without them the goal reports after this long (s).
+FINISH_WAIT_S = 1.0
+DRIVER_ACCEPTED_MARK = "accepted trajectory"
+DRIVER_REJECTED_MARK = "rejected"
+DRIVER_DONE_MARK = "complete; holding position"
 RESUME_STRETCH = (1.0, 1.25, 1.6, 2.0, 3.0)  # the re-plan's duration: the time left, stretched until it plans
 
 # name: (default, description, (low, high) or choices)
@@ -214,6 +222,11 @@ class PlannerNode(Node):
         self._driver_stop: str | None = None
         self._stops_settled = 0  # the driver's "stop settled:" events seen
         self._settled_before_stop = 0  # ... when the last stop event came
+        # Whether the driver runs what this node sent last: its answers (accepted / rejected)
+        # counted, and whether the newest of its accept / complete / stop events was an accept.
+        self._driver_answers = 0
+        self._answers_at_publish = 0
+        self._driver_moving = False
         self.inputs.create_subscription(String, "/needle/driver_events", self._on_driver_event,
                                         QoSProfile(depth=50, reliability=QoSReliabilityPolicy.RELIABLE))
         # Best effort matches both reliable and best-effort publishers of the inputs.
@@ -317,11 +330,23 @@ class PlannerNode(Node):
         super().destroy_node()
 
     def _on_driver_event(self, msg: String) -> None:
-        if msg.data.startswith(STOP_SETTLED_MARK):
+        text = msg.data
+        if text.startswith(DRIVER_ACCEPTED_MARK):
+            self._driver_answers += 1
+            self._driver_moving = True
+        elif text.startswith(DRIVER_REJECTED_MARK):
+            self._driver_answers += 1
+        if DRIVER_DONE_MARK in text or DRIVER_STOP_MARK in text:
+            self._driver_moving = False
+        if text.startswith(STOP_SETTLED_MARK):
             self._stops_settled += 1
-        elif DRIVER_STOP_MARK in msg.data and self._goal_run is not None:
-            self._driver_stop = msg.data
+        elif DRIVER_STOP_MARK in text and self._goal_run is not None:
+            self._driver_stop = text
             self._settled_before_stop = self._stops_settled
+
+    def driver_at_rest(self) -> bool:
+        """The driver answered the last trajectory this node sent and has run it to its end."""
+        return self._driver_answers > self._answers_at_publish and not self._driver_moving
 
     def _on_diagnostics(self, msg: DiagnosticArray) -> None:
         latched = cv.estop_latched(msg)
@@ -404,6 +429,7 @@ class PlannerNode(Node):
 
     def _publish(self, out: StepOutput, epoch_ns: int) -> None:
         if out.publish is not None:
+            self._answers_at_publish = self._driver_answers
             stamp = epoch_ns + int(round(out.publish.t0_s * 1e9))
             self._traj_pub.publish(cv.hermite_to_msg(self._planner.profile.joint_names, out.publish.joints, stamp_ns=stamp))
 
@@ -555,6 +581,8 @@ class _GoalRun:
         self._resume_at_s: float | None = None
         self._stopped_at_s = 0.0
         self._settled_base = 0  # the driver's settled-stop count before the stop being waited out
+        self._finished: StepOutput | None = None  # a success held until the driver has run its last trajectory
+        self._finished_at_s = 0.0
         self.out: StepOutput = ctrl.start(start)
         node._publish(self.out, epoch_ns)
         node._feedback(goal_handle, self.out)
@@ -623,7 +651,10 @@ class _GoalRun:
             obs = node._observe(self.epoch_ns)
             if only_if_due and not ctrl.correction_due(obs.t_s):
                 return self.out
-            if not rclpy.ok() or not gh.is_active:
+            if self._finished is not None:
+                done = node.driver_at_rest() or obs.t_s - self._finished_at_s >= FINISH_WAIT_S
+                out = self._finished if done else self._waiting()
+            elif not rclpy.ok() or not gh.is_active:
                 out = ctrl.abort(obs, "planner shutting down")
             elif gh.is_cancel_requested:
                 out = ctrl.cancel(obs)
@@ -644,6 +675,11 @@ class _GoalRun:
                 out = ctrl.abort(obs, silent)
             else:
                 out = ctrl.step(obs)
+            if out.outcome is not None and out.outcome.success and self._finished is None \
+                    and not node.driver_at_rest():
+                # Reached: reported once the motion the driver still runs is over (FINISH_WAIT_S at most).
+                self._finished, self._finished_at_s = out._replace(publish=None), obs.t_s
+                out = out._replace(outcome=None)
             out = self._noted(out)
             node._publish(out, self.epoch_ns)
             if feedback and out.outcome is None:
