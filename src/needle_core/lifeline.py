@@ -21,7 +21,7 @@ import selectors
 import socket
 import sys
 import threading
-from typing import Callable
+from typing import Callable, Iterator
 
 __all__ = ["lifeline_name", "Lifeline", "LifelineWatch", "SUPPORTED"]
 
@@ -41,6 +41,19 @@ def lifeline_name(node_fqn: str, *, domain_id: int | None = None) -> str:
 
 def _address(name: str) -> bytes:
     return b"\0" + name.encode()
+
+
+def _ready(sel: selectors.BaseSelector, closing: Callable[[], bool]) -> Iterator[tuple[socket.socket, object]]:
+    """(socket, its registered data) of ``sel`` ready to read, until ``closing()`` or ``sel`` is closed."""
+    while not closing():
+        try:
+            ready = sel.select(timeout=0.5)
+        except (OSError, ValueError):
+            return
+        for key, _ in ready:
+            s = key.fileobj
+            assert isinstance(s, socket.socket)
+            yield s, key.data
 
 
 def _peer_closed(s: socket.socket) -> bool:
@@ -96,25 +109,17 @@ class Lifeline:
 
     def _serve(self) -> None:
         # Accept watchers and keep their connections open; close the ones a watcher closed.
-        while not self._closing:
-            try:
-                ready = self._sel.select(timeout=0.5)
-            except (OSError, ValueError):
-                return
-            for key, _ in ready:
-                s = key.fileobj
-                assert isinstance(s, socket.socket)
-                if s is self._sock:
-                    try:
-                        conn, _addr = s.accept()
-                    except OSError:
-                        continue
-                    conn.setblocking(False)
-                    self._sel.register(conn, selectors.EVENT_READ)
+        for s, _ in _ready(self._sel, lambda: self._closing):
+            if s is self._sock:
+                try:
+                    conn, _addr = s.accept()
+                except OSError:
                     continue
-                if _peer_closed(s):
-                    self._sel.unregister(s)
-                    s.close()
+                conn.setblocking(False)
+                self._sel.register(conn, selectors.EVENT_READ)
+            elif _peer_closed(s):
+                self._sel.unregister(s)
+                s.close()
 
     def close(self) -> None:
         """Close the lifeline (a normal shutdown): every watcher sees it end."""
@@ -172,28 +177,21 @@ class LifelineWatch:
         return ""
 
     def _run(self) -> None:
-        while not self._closing:
-            try:
-                ready = self._sel.select(timeout=0.5)
-            except (OSError, ValueError):
-                return
-            for key, _ in ready:
-                s = key.fileobj
-                assert isinstance(s, socket.socket)
-                if s is self._wake_r:
-                    try:
-                        s.recv(256)
-                    except OSError:
-                        pass
-                    continue
-                if not _peer_closed(s):
-                    continue
-                name = str(key.data)
-                with self._lock:
-                    self._sel.unregister(s)
-                    s.close()
-                    self._names.pop(name, None)
-                self._on_closed(name)
+        for s, data in _ready(self._sel, lambda: self._closing):
+            if s is self._wake_r:
+                try:
+                    s.recv(256)
+                except OSError:
+                    pass
+                continue
+            if not _peer_closed(s):
+                continue
+            name = str(data)
+            with self._lock:
+                self._sel.unregister(s)
+                s.close()
+                self._names.pop(name, None)
+            self._on_closed(name)
 
     def close(self) -> None:
         self._closing = True

@@ -19,12 +19,12 @@ pytestmark = pytest.mark.skipif(not SUPPORTED, reason="abstract Unix sockets are
 
 SRC = Path(__file__).resolve().parents[2] / "src"
 CHILD = """
-import sys, time
+import signal, sys
 sys.path.insert(0, sys.argv[2])
 from needle_core.lifeline import Lifeline
 line = Lifeline(sys.argv[1])
 print("up" if line.up else line.problem, flush=True)
-time.sleep(60)
+signal.pause()  # holds the lifeline until the test kills this process
 """
 
 
