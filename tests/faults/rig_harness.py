@@ -309,6 +309,7 @@ class Rig:
         self.monitor_code: int | None = None
         self._monitor_thread: threading.Thread | None = None
         self._action_client: Any = None
+        self._trigger_clients: dict[str, Any] = {}
         self.taps: dict[str, Tap] = {}
         if taps:
             self._make_taps()
@@ -498,11 +499,27 @@ class Rig:
             f"stamped {stamp} s; driver events {[e[:160] for e in self.events()][:8]}"
         )
 
+    def trigger_client(self, name: str) -> Any:
+        """This observer's std_srvs/Trigger client for ``name``, created once and kept.
+
+        A client created at the moment of the call first has to be discovered by the server,
+        which on a loaded host takes tens of ms (85 ms measured under the e-stop test's flood)
+        before the request is delivered. An operator's e-stop is a client that is already
+        connected; tests that time a call create theirs ahead with this.
+        """
+        from std_srvs.srv import Trigger
+
+        client = self._trigger_clients.get(name)
+        if client is None:
+            client = self._trigger_clients[name] = self.node.create_client(Trigger, name)
+        return client
+
     def trigger(self, name: str, timeout_s: float = 5.0) -> tuple[bool, str, float]:
         """Call a std_srvs/Trigger service; returns (success, message, wall time of the call)."""
         from std_srvs.srv import Trigger
 
-        client = self.graph.wait_for_service(Trigger, name, timeout_s=timeout_s)
+        client = self.trigger_client(name)
+        wait_for(client.service_is_ready, timeout_s=timeout_s, what=f"service {name}")
         t = time.time()
         resp = self.graph.call(client, Trigger.Request(), timeout_s=timeout_s)
         return bool(resp.success), str(resp.message), t

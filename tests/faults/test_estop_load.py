@@ -43,6 +43,9 @@ def test_estop_under_flood_stops_within_one_chunk_and_latches(make_rig: Callable
     from rig_harness import Tap
 
     rig = make_rig().start()
+    # The e-stop is a client already connected when it is needed (an operator's console), so
+    # its discovery is not part of the time measured; see Rig.trigger_client.
+    rig.trigger_client("/needle/estop")
     rig.flood_stats = Tap(rig.node, String, "/fault/flood_stats", reliable=True)  # type: ignore[attr-defined]
     rig.add(peer_spec("fault_trajectory_flooder", "trajectory_flooder.py", "--rate-hz", "150", "--seed", "11",
                       "--plausible", "0"))
