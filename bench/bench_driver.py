@@ -41,6 +41,7 @@ __all__ = ["run"]
 LEASE_S = 0.05  # offered by the trajectory publisher (the launcher's liveliness_lease_s)
 REQUESTED_LEASE_S = 0.15  # requested by the driver (the launcher's source_lease_s)
 PEER = """
+import os
 import sys
 sys.path.insert(0, {tests!r})
 import rclpy
@@ -52,7 +53,7 @@ from malformed import valid
 
 rclpy.init()
 node = rclpy.create_node("bench_peer")
-line = Lifeline(lifeline_name(node.get_fully_qualified_name(), domain_id=node.context.get_domain_id())) \
+line = Lifeline(lifeline_name(os.getpid(), domain_id=node.context.get_domain_id())) \
     if sys.argv[2] == "lifeline" else None
 qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE, liveliness=LivelinessPolicy.AUTOMATIC,
                  liveliness_lease_duration=Duration(seconds={lease}))

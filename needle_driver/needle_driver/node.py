@@ -28,7 +28,7 @@ from trajectory_msgs.msg import JointTrajectory
 from needle_core.actuation import JointTrajectoryData
 from needle_core.clock_watch import ClockWatch
 from needle_core.errors import NeedleError
-from needle_core.lifeline import LifelineWatch, lifeline_name
+from needle_core.lifeline import LifelineWatch, lifeline_name, sender_process_key
 from needle_core.profiles import load_profile
 from needle_interfaces.msg import StepPulseTrain
 
@@ -42,7 +42,7 @@ from .conversions import (
     start_from_msg,
     trajectory_from_msg,
 )
-from .core import LIMIT_POLICIES, DriverConfig, DriverCore, DriverPhase
+from .core import LIMIT_POLICIES, DriverConfig, DriverCore
 
 __all__ = ["DriverNode", "main", "PARAMETERS", "check_parameter", "TRAJECTORY_TOPIC"]
 
@@ -168,8 +168,8 @@ class DriverNode(LifecycleNode):
         ``header.stamp`` if later than now + ``lead_s``. With ``source_lease_s`` > 0
         the subscription requests AUTOMATIC liveliness with that lease: the
         publisher must offer a lease no longer (else DDS never connects them).
-        The publishing node's lifeline (``needle_core.lifeline``), when it runs on
-        this host, is watched too: its process ending trips the watchdog at once.
+        The publishing process's lifeline (``needle_core.lifeline``), when it runs
+        on this host and holds one, is watched too: its ending trips the watchdog at once.
     /needle/step_abort_done : sensor_msgs/JointState (reliable; backend ``sim``)
         hardware_sim's report of each abort: steps that ran past the cut join the
         commanded count (``DriverCore.confirm_stop``); until it comes (at most
@@ -235,7 +235,7 @@ class DriverNode(LifecycleNode):
         # The running trajectory's publisher, by node, and its lifeline if it runs on this host:
         # a process that ends (kill -9 too) closes it, and the watchdog trips at once.
         self._source_names: dict[bytes, str] = {}  # publisher GID (16 bytes) -> node's full name
-        self._running_source = ""
+        self._running_line = ""  # the lifeline of the running trajectory's process ('' if none)
         self._running_sender = b""
         self._lifeline_notes: set[str] = set()
         self._lifelines = LifelineWatch(self._on_lifeline_closed)
@@ -447,11 +447,11 @@ class DriverNode(LifecycleNode):
         self._submit(traj, start_from_msg(msg), sender)
 
     def _source_name(self, sender: bytes) -> str:
-        """The full name of the node whose publisher has GID ``sender`` ('' if not in the graph)."""
+        """The full name of the node whose publisher has GID ``sender``, for messages only
+        ('' until the graph's ``ros_discovery_info`` has named it)."""
         name = self._source_names.get(sender)
         if name is None and sender:
             for ep in self.get_publishers_info_by_topic(TRAJECTORY_TOPIC):
-                # Until the publisher's ros_discovery_info arrives its node is "_NODE_NAME_UNKNOWN_".
                 if bytes(ep.endpoint_gid)[:16] == sender and not ep.node_name.startswith("_NODE_NAME_UNKNOWN"):
                     ns = ep.node_namespace.rstrip("/")
                     name = self._source_names[sender] = f"{ns}/{ep.node_name}"
@@ -459,35 +459,36 @@ class DriverNode(LifecycleNode):
         return name or ""
 
     def _watch_source(self, sender: bytes) -> None:
-        """The running trajectory came from ``sender``: watch its lifeline (once per node).
+        """The running trajectory came from ``sender``: watch its process's lifeline (once per process).
 
-        A publisher's node name reaches the graph (``ros_discovery_info``) after its data can:
-        an unknown sender is looked up again on every stream tick until it is known.
+        The lifeline is found from the GID alone (``needle_core.lifeline.sender_process_key``),
+        so it is watched from the first trajectory on, however new the publisher is.
         """
-        self._running_sender = sender
-        name = self._source_name(sender)
-        self._running_source = name
-        if not name:
+        key = sender_process_key(sender)
+        line = "" if key is None else lifeline_name(key, domain_id=self.context.get_domain_id())
+        self._running_line = line
+        if line and self._lifelines.watching(line):
             return
-        line = lifeline_name(name, domain_id=self.context.get_domain_id())
-        if self._lifelines.watching(line):
+        problem = self._lifelines.watch(line) if line else "its publisher GID is not a Fast DDS one"
+        if problem and line in self._lifeline_notes:
             return
-        problem = self._lifelines.watch(line)
-        if problem and name not in self._lifeline_notes:
-            self._lifeline_notes.add(name)
-            self.get_logger().info(f"trajectory source {name}: no lifeline ({problem}); its DDS lease alone is watched")
-        elif not problem:
-            self._lifeline_notes.discard(name)
-            self.get_logger().info(f"trajectory source {name}: watching its lifeline")
+        label = self._source_name(sender) or f"GID {sender.hex()}"
+        if problem:
+            self._lifeline_notes.add(line)
+            self.get_logger().info(f"trajectory source {label}: no lifeline ({problem}); its DDS lease alone is watched")
+        else:
+            self._lifeline_notes.discard(line)
+            self.get_logger().info(f"trajectory source {label}: watching its lifeline {line}")
 
     @_first
     def _on_lifeline_closed(self, line: str) -> None:
         # On the lifeline thread: the kernel closed the socket of a process that ended.
-        core, source = self.core, self._running_source
-        if core is None or not source or line != lifeline_name(source, domain_id=self.context.get_domain_id()):
+        core = self.core
+        if core is None or line != self._running_line:
             return
-        for e in core.source_lost(self._now_s(), reason=f"the trajectory publisher {source} ended (its process "
-                                                          f"closed its lifeline)"):
+        label = self._source_name(self._running_sender)
+        who = f"the trajectory publisher {label}" if label else "the trajectory publisher's process"
+        for e in core.source_lost(self._now_s(), reason=f"{who} ended (its lifeline {line} closed)"):
             self._event(e, level="warning")
 
     @_locked
@@ -508,6 +509,7 @@ class DriverNode(LifecycleNode):
             return
         spliced = result.spliced
         if result.accepted:
+            self._running_sender = sender
             self._watch_source(sender)
         # A closed loop splices up to hundreds of times a second: each one is on
         # /needle/driver_events, but the log and /diagnostics get at most SPLICE_NOTE_PERIOD_S of them.
@@ -537,8 +539,6 @@ class DriverNode(LifecycleNode):
             self._event(e, level="warning")
         for e in core.tick(now):
             self._event(e)
-        if self._running_sender and not self._running_source and core.phase is DriverPhase.RUNNING:
-            self._watch_source(self._running_sender)
 
     @_locked
     def _publish_motor_states(self) -> None:

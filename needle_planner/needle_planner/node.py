@@ -8,6 +8,7 @@ Three tiers: ``needle_core.planning`` does the work (``Planner``,
 from __future__ import annotations
 
 import math
+import os
 import threading
 import time
 import traceback
@@ -165,8 +166,8 @@ class PlannerNode(Node):
 
     Lifeline
     --------
-    ``needle-lifeline/<domain>/<node>`` (``needle_core.lifeline``): a Unix socket the
-    kernel closes when this process ends, which the driver on this host watches.
+    ``needle-lifeline/<domain>/pid-<pid & 0xffff>`` (``needle_core.lifeline``): a Unix
+    socket the kernel closes when this process ends, which the driver on this host watches.
 
     Services
     --------
@@ -247,8 +248,7 @@ class PlannerNode(Node):
         # On this host the driver also watches this process's lifeline (a Unix socket the kernel
         # closes when the process ends, kill -9 included): it sees a death at once, where the
         # lease above takes its whole length (and remains the watch across hosts).
-        self._lifeline = Lifeline(lifeline_name(self.get_fully_qualified_name(),
-                                                domain_id=self.context.get_domain_id()))
+        self._lifeline = Lifeline(lifeline_name(os.getpid(), domain_id=self.context.get_domain_id()))
         if self._lifeline.problem:
             self.get_logger().warning(f"{self._lifeline.problem}; the driver watches the DDS lease alone")
         self.create_service(PlanInsertion, "/needle/plan", self._on_plan, callback_group=reentrant)

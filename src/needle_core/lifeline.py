@@ -9,9 +9,18 @@ namespace, named after the ROS domain and the node; a :class:`LifelineWatch`
 connects to the lifelines it is told about and calls back, from its own thread,
 the moment one of them closes. Nothing is ever sent on the connections.
 
-Where abstract sockets do not exist (not Linux), or the name is taken, the
-lifeline is simply absent and the watcher falls back on whatever else it has
-(the driver: the DDS lease).
+A lifeline is named after its holder's process id (its low 16 bits), because
+that is what a subscriber can read from every message at once: Fast DDS (the
+rig's middleware) writes it into bytes 4-5 of each participant's GUID prefix,
+which rclpy hands over as the publisher GID (:func:`sender_process_key`). The
+node's name would need the ROS graph's ``ros_discovery_info``, which was
+measured to reach a subscriber up to 3 s after the node's first messages.
+
+Where abstract sockets do not exist (not Linux), the sender's GID is not from
+Fast DDS, or the name is taken (two holders whose ids share their low 16 bits),
+the lifeline is simply absent and the watcher falls back on whatever else it
+has (the driver: the DDS lease). A collision can only make a watcher watch the
+wrong process, so stop early: never miss a death the lease would catch.
 """
 
 from __future__ import annotations
@@ -23,20 +32,33 @@ import sys
 import threading
 from typing import Callable, Iterator
 
-__all__ = ["lifeline_name", "Lifeline", "LifelineWatch", "SUPPORTED"]
+__all__ = ["lifeline_name", "sender_process_key", "Lifeline", "LifelineWatch", "SUPPORTED"]
 
 SUPPORTED = sys.platform.startswith("linux")
 """Abstract-namespace Unix sockets (vanish with their process, no file to clean up) are Linux-only."""
 
 
-def lifeline_name(node_fqn: str, *, domain_id: int | None = None) -> str:
-    """The lifeline of node ``node_fqn`` (``/planner``) on ROS domain ``domain_id`` (default: ``ROS_DOMAIN_ID``)."""
+_FASTDDS_VENDOR = b"\x01\x0f"  # eProsima's RTPS vendor id, the first two bytes of its GUID prefixes
+PROCESS_KEY_MASK = 0xFFFF
+
+
+def lifeline_name(process_key: int, *, domain_id: int | None = None) -> str:
+    """The lifeline of the process whose id's low 16 bits are ``process_key``, on ROS domain
+    ``domain_id`` (default: ``ROS_DOMAIN_ID``). A holder passes ``os.getpid()``; the mask is applied here."""
     if domain_id is None:
         try:
             domain_id = int(os.environ.get("ROS_DOMAIN_ID", "0") or "0")
         except ValueError:
             domain_id = 0
-    return f"needle-lifeline/{domain_id}{node_fqn if node_fqn.startswith('/') else '/' + node_fqn}"
+    return f"needle-lifeline/{domain_id}/pid-{process_key & PROCESS_KEY_MASK:04x}"
+
+
+def sender_process_key(gid: bytes) -> int | None:
+    """The low 16 bits of the process id of the Fast DDS participant that owns publisher GID
+    ``gid`` (rclpy's ``publisher_gid``), or None if ``gid`` is not a Fast DDS one."""
+    if len(gid) < 6 or gid[:2] != _FASTDDS_VENDOR:
+        return None
+    return int.from_bytes(gid[4:6], "little")
 
 
 def _address(name: str) -> bytes:

@@ -60,3 +60,24 @@ def test_message_service_and_action_across_processes(ros_graph: RosGraph) -> Non
     assert (result.final_tip.x, result.final_tip.y) == (0.22, -0.001)
     assert result.duration == 3.0
     assert peer.alive()
+
+
+def test_a_message_names_its_senders_process_in_its_publisher_gid(ros_graph: RosGraph) -> None:
+    """The driver finds a trajectory source's lifeline from the GID alone (needle_core.lifeline):
+    the GID of a message from another process carries that process's id, as the OS numbers it."""
+    from needle_core.lifeline import sender_process_key
+
+    peer = ros_graph.spawn_python(PEER, name="echo_peer")
+    node = ros_graph.node
+    gids: list[bytes] = []
+    node.create_subscription(StepPulseTrain, "/smoke/out",
+                             lambda _m, info: gids.append(bytes(info["publisher_gid"]["data"])[:16]), 10)
+    pub = node.create_publisher(StepPulseTrain, "/smoke/in", 10)
+
+    def echoed() -> bool:
+        if not gids:
+            pub.publish(StepPulseTrain(motor="stage"))
+        return bool(gids)
+
+    wait_for(echoed, timeout_s=20.0, what="an echo from the peer", interval_s=0.05)
+    assert sender_process_key(gids[0]) == peer.pid & 0xFFFF

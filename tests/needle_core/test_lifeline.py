@@ -13,7 +13,7 @@ from pathlib import Path
 
 import pytest
 
-from needle_core.lifeline import SUPPORTED, Lifeline, LifelineWatch, lifeline_name
+from needle_core.lifeline import SUPPORTED, Lifeline, LifelineWatch, lifeline_name, sender_process_key
 
 pytestmark = pytest.mark.skipif(not SUPPORTED, reason="abstract Unix sockets are Linux-only")
 
@@ -29,7 +29,7 @@ signal.pause()  # holds the lifeline until the test kills this process
 
 
 def _unique() -> str:
-    return lifeline_name(f"/test_{uuid.uuid4().hex[:12]}", domain_id=0)
+    return f"needle-lifeline-test/{uuid.uuid4().hex[:12]}"
 
 
 class _Closed:
@@ -44,9 +44,18 @@ class _Closed:
         self.event.set()
 
 
-def test_the_name_carries_domain_and_node() -> None:
-    assert lifeline_name("/planner", domain_id=42) == "needle-lifeline/42/planner"
-    assert lifeline_name("planner", domain_id=7) == "needle-lifeline/7/planner"
+def test_the_name_carries_domain_and_the_low_16_bits_of_the_process_id() -> None:
+    assert lifeline_name(0x3CD1, domain_id=42) == "needle-lifeline/42/pid-3cd1"
+    assert lifeline_name(0x12_3CD1, domain_id=7) == "needle-lifeline/7/pid-3cd1"
+
+
+def test_the_process_key_is_read_from_a_fast_dds_gid() -> None:
+    # A GID as rclpy gave it for a publisher of process 15569 (0x3cd1): vendor 01.0f, host
+    # 78.fd, then the process id's low 16 bits little-endian, then the rest of the prefix and entity.
+    gid = bytes.fromhex("010f78fdd13cfd980000000000001303")
+    assert sender_process_key(gid) == 15569
+    assert sender_process_key(bytes.fromhex("0110" + "00" * 14)) is None  # another vendor's GUID
+    assert sender_process_key(b"") is None
 
 
 def test_a_killed_process_is_seen_at_once() -> None:
