@@ -29,7 +29,8 @@ from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescri
 from rclpy.clock import Clock, ClockType
 from rclpy.action import ActionServer, CancelResponse, GoalResponse
 from rclpy.callback_groups import ReentrantCallbackGroup
-from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor, SingleThreadedExecutor
+from rclpy.executors import Executor, ExternalShutdownException, MultiThreadedExecutor
+from rclpy.experimental import EventsExecutor
 from rclpy.event_handler import PublisherEventCallbacks
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -700,7 +701,7 @@ def main(args: list[str] | None = None) -> None:
     # measurements are spun apart, on one thread (see PlannerNode.__init__).
     executor = MultiThreadedExecutor(num_threads=3)
     executor.add_node(node)
-    inputs = SingleThreadedExecutor()
+    inputs = EventsExecutor()
     inputs.add_node(node.inputs)
     spinner = threading.Thread(target=_spin_inputs, args=(inputs,), name="planner_inputs", daemon=True)
     spinner.start()
@@ -716,9 +717,12 @@ def main(args: list[str] | None = None) -> None:
         rclpy.try_shutdown()
 
 
-def _spin_inputs(executor: SingleThreadedExecutor) -> None:
+def _spin_inputs(executor: Executor) -> None:
+    # rclpy's C++ events executor costs a fraction of the Python executors' CPU per callback;
+    # its spin() without a timeout busy-waits in the Kilted wheels, hence the bounded waits.
     try:
-        executor.spin()
+        while executor.context.ok():
+            executor.spin_once(timeout_sec=0.5)
     except ExternalShutdownException:
         pass
 
