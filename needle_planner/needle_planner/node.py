@@ -212,13 +212,15 @@ class PlannerNode(Node):
         # process, spun by its own single-threaded executor (see main): rclpy's
         # MultiThreadedExecutor costs a thread-pool hand-off and wait-set rebuilds per message,
         # which at these rates took half a core; the services and the action stay here.
-        # Its own arguments only: a launcher's "-r __node:=<name>" renames this node, not that one.
+        # Its own arguments only: a launcher's "-r __node:=<name>" renames this node, not that one;
+        # its topics are named as this node resolves them, so the command line's remaps hold.
         self.inputs = rclpy.create_node(f"{self.get_name()}_inputs", context=self.context, use_global_arguments=False)
-        self.inputs.create_subscription(JointState, "/needle/motor_states", self._on_motor_states,
+        topic = self.resolve_topic_name
+        self.inputs.create_subscription(JointState, topic("/needle/motor_states"), self._on_motor_states,
                                         qos_profile_sensor_data)
-        self.inputs.create_subscription(JointState, "/needle/joint_states", self._on_joint_state,
+        self.inputs.create_subscription(JointState, topic("/needle/joint_states"), self._on_joint_state,
                                         qos_profile_sensor_data)
-        self.inputs.create_subscription(PoseStamped, "/needle/tip_pose", self._on_tip_pose, qos_profile_sensor_data)
+        self.inputs.create_subscription(PoseStamped, topic("/needle/tip_pose"), self._on_tip_pose, qos_profile_sensor_data)
         # The driver says when it stops a trajectory itself (watchdog, e-stop, clock, deactivate):
         # the goal then ends with that reason instead of sending corrections nothing runs.
         self._driver_stop: str | None = None
@@ -229,10 +231,10 @@ class PlannerNode(Node):
         self._driver_answers = 0
         self._answers_at_publish = 0
         self._driver_moving = False
-        self.inputs.create_subscription(String, "/needle/driver_events", self._on_driver_event,
+        self.inputs.create_subscription(String, topic("/needle/driver_events"), self._on_driver_event,
                                         QoSProfile(depth=50, reliability=QoSReliabilityPolicy.RELIABLE))
         # Best effort matches both reliable and best-effort publishers of the inputs.
-        self.inputs.create_subscription(DiagnosticArray, "/diagnostics", self._on_diagnostics,
+        self.inputs.create_subscription(DiagnosticArray, topic("/diagnostics"), self._on_diagnostics,
                                         qos_profile_sensor_data)
         traj_qos = QoSProfile(depth=10, reliability=QoSReliabilityPolicy.RELIABLE)
         # An offered lease no longer than the driver's requested one keeps the two
@@ -703,7 +705,8 @@ def main(args: list[str] | None = None) -> None:
     executor.add_node(node)
     inputs = EventsExecutor()
     inputs.add_node(node.inputs)
-    spinner = threading.Thread(target=_spin_inputs, args=(inputs,), name="planner_inputs", daemon=True)
+    stop = threading.Event()
+    spinner = threading.Thread(target=_spin_inputs, args=(inputs, stop), name="planner_inputs", daemon=True)
     spinner.start()
     try:
         executor.spin()
@@ -711,18 +714,22 @@ def main(args: list[str] | None = None) -> None:
         pass
     finally:
         executor.shutdown()
+        # The inputs thread leaves its events executor before it is shut down (one still spinning
+        # at interpreter exit aborts the process).
+        stop.set()
+        spinner.join(timeout=2.0)
         inputs.shutdown()
         node.inputs.destroy_node()
         node.destroy_node()
         rclpy.try_shutdown()
 
 
-def _spin_inputs(executor: Executor) -> None:
+def _spin_inputs(executor: Executor, stop: threading.Event) -> None:
     # rclpy's C++ events executor costs a fraction of the Python executors' CPU per callback;
     # its spin() without a timeout busy-waits in the Kilted wheels, hence the bounded waits.
     try:
-        while executor.context.ok():
-            executor.spin_once(timeout_sec=0.5)
+        while executor.context.ok() and not stop.is_set():
+            executor.spin_once(timeout_sec=0.1)
     except ExternalShutdownException:
         pass
 

@@ -140,9 +140,12 @@ class HardwareSimNode(Node):
         reliable = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST)
         self.create_subscription(StepPulseTrain, "/needle/step_pulses", self._on_chunk, reliable)
         self.create_subscription(Header, "/needle/step_abort", self._on_abort, reliable)
-        self.ticks.create_subscription(StageLoad, "/needle/stage_load", self._on_load, 10)
-        self._joints_pub = self.ticks.create_publisher(JointState, "/needle/joint_states", 10)
-        self._executed_pub = self.ticks.create_publisher(JointState, "/needle/motor_states_executed", 10)
+        # The ticks node takes no command-line arguments (a launcher's "-r __node:=<name>" would
+        # rename it too): its topics are named as this node resolves them, remaps included.
+        topic = self.resolve_topic_name
+        self.ticks.create_subscription(StageLoad, topic("/needle/stage_load"), self._on_load, 10)
+        self._joints_pub = self.ticks.create_publisher(JointState, topic("/needle/joint_states"), 10)
+        self._executed_pub = self.ticks.create_publisher(JointState, topic("/needle/motor_states_executed"), 10)
         self._diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
         self._abort_done_pub = self.create_publisher(JointState, "/needle/step_abort_done", reliable)
         # One message per tick topic, refilled every tick (publish serialises it at once);
@@ -254,17 +257,29 @@ class HardwareSimNode(Node):
 def main(args: list[str] | None = None) -> None:
     rclpy.init(args=args)
     node = None
+    ticks: Executor | None = None
+    ticker: threading.Thread | None = None
+    stop = threading.Event()
     try:
         node = HardwareSimNode()
         ticks = EventsExecutor()
         ticks.add_node(node.ticks)
-        threading.Thread(target=_spin_ticks, args=(ticks,), name="hardware_sim_ticks", daemon=True).start()
+        ticker = threading.Thread(target=_spin_ticks, args=(ticks, stop), name="hardware_sim_ticks", daemon=True)
+        ticker.start()
         executor = SingleThreadedExecutor()
         executor.add_node(node)
         executor.spin()
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
+        # The ticks thread leaves its executor before anything is destroyed: a C++ events
+        # executor still spinning at interpreter exit aborts the process ("terminate called
+        # without an active exception"), and the launcher would report the exit as a crash.
+        stop.set()
+        if ticker is not None:
+            ticker.join(timeout=2.0)
+        if ticks is not None:
+            ticks.shutdown()
         if node is not None:
             node.ticks.destroy_node()
             node.destroy_node()
@@ -273,11 +288,11 @@ def main(args: list[str] | None = None) -> None:
 
 
 
-def _spin_ticks(executor: Executor) -> None:
+def _spin_ticks(executor: Executor, stop: threading.Event) -> None:
     # The events executor's spin() without a timeout busy-waits in the Kilted wheels: bounded waits.
     try:
-        while executor.context.ok():
-            executor.spin_once(timeout_sec=0.5)
+        while executor.context.ok() and not stop.is_set():
+            executor.spin_once(timeout_sec=0.1)
     except ExternalShutdownException:
         pass
 

@@ -9,6 +9,7 @@ post-puncture cutting force stalls the stage; the torque model's
 from __future__ import annotations
 
 import math
+import signal
 import time
 
 import pytest
@@ -178,3 +179,18 @@ def test_with_sim_time_steps_follow_the_clock(ros_graph: RosGraph) -> None:
     wait_for(lambda: hw.exec_steps()[0] == 10 and hw.diag.get("stage.executed") == "10", timeout_s=10.0,
              what="all 10 steps by /clock 102.6 s")
     assert hw.diag["violations.total"] == "0"
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
+def test_a_stop_signal_while_ticking_exits_cleanly(ros_graph: RosGraph, sig: signal.Signals) -> None:
+    """The ticks run on a second thread's C++ events executor: one still spinning at exit
+    aborts the process ("terminate called without an active exception", exit -6). Before the
+    fix, half of the stops of a ticking hardware_sim ended so; two stops per signal here."""
+    for _ in range(2):
+        hw = Hw(ros_graph, {})
+        wait_for(lambda: hw.executed is not None, timeout_s=10.0, what="hardware_sim ticking")
+        hw.proc.signal(sig)
+        assert hw.proc.proc is not None
+        code = hw.proc.proc.wait(timeout=10.0)
+        out = hw.proc.output()
+        assert code == 0 and "terminate called" not in out, f"{sig.name}: exit {code}: {out[-1500:]}"
