@@ -278,10 +278,10 @@ def run() -> dict[str, Any]:
     if not rate >= 200.0:
         cpu = sum(loop["cpu_share"].values())
         why.append(f"asked for 200 Hz (replan_period_s 0.005), the graph sustained {rate:.1f} Hz: the four nodes "
-                   f"use {cpu:.2f} of the 2 cores (the 500 Hz simulator topics are on rclpy's C++ events "
-                   f"executor; the driver, the planner's action and the step pulses are still on the Python "
-                   f"executors); a correction itself costs the planner ~1 ms (bench_planner) and the driver "
-                   f"~2.4 ms (bench_splice)")
+                   f"use {cpu:.2f} of the 2 cores, much of it rclpy's Python executor waking for the 500 Hz "
+                   f"simulator topics (bench_executor: its C++ events executor costs less, but is not used; "
+                   f"see the README); a correction itself costs the planner ~1 ms (bench_planner) and the "
+                   f"driver ~2.4 ms (bench_splice)")
     if not loop["e2e_p99_ms"] < 10.0:
         why.append(f"e2e p99 {loop['e2e_p99_ms']:.2f} ms >= 10 ms")
     figures["reach"] = {"closed_loop_200hz_p99_10ms": met, "why_not": "; ".join(why)}

@@ -29,8 +29,7 @@ from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescri
 from rclpy.clock import Clock, ClockType
 from rclpy.action import ActionServer, CancelResponse, GoalResponse
 from rclpy.callback_groups import ReentrantCallbackGroup
-from rclpy.executors import Executor, ExternalShutdownException, MultiThreadedExecutor
-from rclpy.experimental import EventsExecutor
+from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor, SingleThreadedExecutor
 from rclpy.event_handler import PublisherEventCallbacks
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -703,10 +702,9 @@ def main(args: list[str] | None = None) -> None:
     # measurements are spun apart, on one thread (see PlannerNode.__init__).
     executor = MultiThreadedExecutor(num_threads=3)
     executor.add_node(node)
-    inputs = EventsExecutor()
+    inputs = SingleThreadedExecutor()
     inputs.add_node(node.inputs)
-    stop = threading.Event()
-    spinner = threading.Thread(target=_spin_inputs, args=(inputs, stop), name="planner_inputs", daemon=True)
+    spinner = threading.Thread(target=_spin_inputs, args=(inputs,), name="planner_inputs", daemon=True)
     spinner.start()
     try:
         executor.spin()
@@ -714,22 +712,17 @@ def main(args: list[str] | None = None) -> None:
         pass
     finally:
         executor.shutdown()
-        # The inputs thread leaves its events executor before it is shut down (one still spinning
-        # at interpreter exit aborts the process).
-        stop.set()
-        spinner.join(timeout=2.0)
         inputs.shutdown()
         node.inputs.destroy_node()
         node.destroy_node()
         rclpy.try_shutdown()
 
 
-def _spin_inputs(executor: Executor, stop: threading.Event) -> None:
-    # rclpy's C++ events executor costs a fraction of the Python executors' CPU per callback;
-    # its spin() without a timeout busy-waits in the Kilted wheels, hence the bounded waits.
+def _spin_inputs(executor: SingleThreadedExecutor) -> None:
+    # Not rclpy's C++ events executor, though it costs less CPU: in the fault suite its
+    # subscriptions stopped delivering after their publisher was killed and restarted.
     try:
-        while executor.context.ok() and not stop.is_set():
-            executor.spin_once(timeout_sec=0.1)
+        executor.spin()
     except ExternalShutdownException:
         pass
 

@@ -6,14 +6,12 @@ Wires :class:`needle_core.motor_sim.HardwareModel` to ROS; all the work is in th
 from __future__ import annotations
 
 import math
-import threading
 from dataclasses import dataclass
 from typing import Any
 
 import rclpy
 from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, SetParametersResult
-from rclpy.executors import Executor, ExternalShutdownException, SingleThreadedExecutor
-from rclpy.experimental import EventsExecutor
+from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy, HistoryPolicy
 from diagnostic_msgs.msg import DiagnosticArray
@@ -98,15 +96,6 @@ class HardwareSimNode(Node):
         driver adds them to its count, as a host reads a controller's step counter after a stop.
     /diagnostics : diagnostic_msgs/DiagnosticArray
         Every violation count, stall, steps received/executed/lost.
-
-    Threads
-    -------
-    The 500 Hz work (the tick's two topics, ``/needle/stage_load``) is on a second node,
-    ``hardware_sim_ticks``, spun by rclpy's C++ events executor, which costs a fraction of
-    the Python executor's CPU per callback. The step pulses and aborts stay on this node's
-    Python executor: their callbacks need the message info (the sender's GID, the reception
-    stamp), which the events executor does not pass in the Kilted wheels. ``model_lock``
-    orders the two threads.
     """
 
     def __init__(self) -> None:
@@ -135,17 +124,12 @@ class HardwareSimNode(Node):
         self._last_violation = ""
         self._sender: bytes | None = None  # publisher GID of the step pulses (the driver in charge)
         self._sim_time = bool(self.get_parameter("use_sim_time").value)
-        self.model_lock = threading.Lock()
-        self.ticks = rclpy.create_node(f"{self.get_name()}_ticks", context=self.context, use_global_arguments=False)
         reliable = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST)
         self.create_subscription(StepPulseTrain, "/needle/step_pulses", self._on_chunk, reliable)
         self.create_subscription(Header, "/needle/step_abort", self._on_abort, reliable)
-        # The ticks node takes no command-line arguments (a launcher's "-r __node:=<name>" would
-        # rename it too): its topics are named as this node resolves them, remaps included.
-        topic = self.resolve_topic_name
-        self.ticks.create_subscription(StageLoad, topic("/needle/stage_load"), self._on_load, 10)
-        self._joints_pub = self.ticks.create_publisher(JointState, topic("/needle/joint_states"), 10)
-        self._executed_pub = self.ticks.create_publisher(JointState, topic("/needle/motor_states_executed"), 10)
+        self.create_subscription(StageLoad, "/needle/stage_load", self._on_load, 10)
+        self._joints_pub = self.create_publisher(JointState, "/needle/joint_states", 10)
+        self._executed_pub = self.create_publisher(JointState, "/needle/motor_states_executed", 10)
         self._diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
         self._abort_done_pub = self.create_publisher(JointState, "/needle/step_abort_done", reliable)
         # One message per tick topic, refilled every tick (publish serialises it at once);
@@ -153,7 +137,7 @@ class HardwareSimNode(Node):
         self._stamp = Time()
         self._joints_msg = JointState(header=Header(stamp=self._stamp))
         self._executed_msg = JointState(header=Header(stamp=self._stamp))
-        self.ticks.create_timer(1.0 / self.config.joint_state_rate_hz, self._on_tick, clock=self.get_clock())
+        self.create_timer(1.0 / self.config.joint_state_rate_hz, self._on_tick)
         self.create_timer(1.0 / self.config.diagnostics_rate_hz, self._publish_diagnostics)
         self.get_logger().info(
             f"hardware_sim: profile {profile.name}, stage thrust {self.model.thrust_n:.3g} N ({self.thrust_model})"
@@ -170,10 +154,6 @@ class HardwareSimNode(Node):
         return self.get_clock().now().nanoseconds * 1e-9
 
     def _on_chunk(self, msg: StepPulseTrain, info: Any) -> None:
-        with self.model_lock:
-            self._take_chunk(msg, info)
-
-    def _take_chunk(self, msg: StepPulseTrain, info: Any) -> None:
         now = self._now_s()
         # The arrival is when the middleware received the chunk (system clock), not when this
         # callback runs: a busy executor must not be mistaken for a late driver. Under
@@ -198,13 +178,9 @@ class HardwareSimNode(Node):
                 f"{len(found)} violation(s) in {msg.motor} chunk {msg.sequence} of trajectory {msg.trajectory_id}: "
                 + "; ".join(f"{v.kind}: {v.message}" for v in found[:5]) + (" ..." if len(found) > 5 else "")
             )
-            self._publish_diagnostics_locked()
+            self._publish_diagnostics()
 
     def _on_abort(self, msg: Header) -> None:
-        with self.model_lock:
-            self._take_abort(msg)
-
-    def _take_abort(self, msg: Header) -> None:
         at_s, tid = abort_from_msg(msg)
         self.model.advance(min(self._now_s(), at_s))
         result = self.model.abort(at_s=at_s, trajectory_id=tid)
@@ -214,18 +190,17 @@ class HardwareSimNode(Node):
         if result.late_steps:
             self._last_violation = f"abort_late: {result.message}"
             self.get_logger().error(self._last_violation)
-            self._publish_diagnostics_locked()
+            self._publish_diagnostics()
 
     def _on_load(self, msg: StageLoad) -> None:
         force = load_from_msg(msg)
         if not math.isfinite(force):
             self.get_logger().warning(f"stage_load.force: got {force!r}, ignored (must be finite)")
             return
-        with self.model_lock:
-            self.model.advance(self._now_s())
-            was = self.model.stalled
-            self.model.set_load(force)
-            stalled = self.model.load_force_n > self.model.thrust_n
+        self.model.advance(self._now_s())
+        was = self.model.stalled
+        self.model.set_load(force)
+        stalled = self.model.load_force_n > self.model.thrust_n
         if stalled != was:
             self.get_logger().warning(
                 f"stage load {force:.3g} N {'exceeds' if stalled else 'is within'} the thrust "
@@ -235,21 +210,12 @@ class HardwareSimNode(Node):
 
     def _on_tick(self) -> None:
         ns = self.get_clock().now().nanoseconds
-        with self.model_lock:
-            self.model.advance(ns * 1e-9)
-            self._stamp.sec, self._stamp.nanosec = divmod(ns, 1_000_000_000)
-            joints = fill_joint_state(self._joints_msg, self.model.joint_sample())
-            executed = fill_executed(self._executed_msg, self.model)
-        self._joints_pub.publish(joints)
-        self._executed_pub.publish(executed)
+        self.model.advance(ns * 1e-9)
+        self._stamp.sec, self._stamp.nanosec = divmod(ns, 1_000_000_000)
+        self._joints_pub.publish(fill_joint_state(self._joints_msg, self.model.joint_sample()))
+        self._executed_pub.publish(fill_executed(self._executed_msg, self.model))
 
     def _publish_diagnostics(self) -> None:
-        with self.model_lock:
-            # Counts as of now: the ticks run on another thread and may not have caught up.
-            self.model.advance(self._now_s())
-            self._publish_diagnostics_locked()
-
-    def _publish_diagnostics_locked(self) -> None:
         self._diag_pub.publish(diagnostics_msg(self.model, stamp=self.get_clock().now().to_msg(),
                                                thrust_model=self.thrust_model, last_violation=self._last_violation))
 
@@ -257,44 +223,16 @@ class HardwareSimNode(Node):
 def main(args: list[str] | None = None) -> None:
     rclpy.init(args=args)
     node = None
-    ticks: Executor | None = None
-    ticker: threading.Thread | None = None
-    stop = threading.Event()
     try:
         node = HardwareSimNode()
-        ticks = EventsExecutor()
-        ticks.add_node(node.ticks)
-        ticker = threading.Thread(target=_spin_ticks, args=(ticks, stop), name="hardware_sim_ticks", daemon=True)
-        ticker.start()
-        executor = SingleThreadedExecutor()
-        executor.add_node(node)
-        executor.spin()
+        rclpy.spin(node)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
-        # The ticks thread leaves its executor before anything is destroyed: a C++ events
-        # executor still spinning at interpreter exit aborts the process ("terminate called
-        # without an active exception"), and the launcher would report the exit as a crash.
-        stop.set()
-        if ticker is not None:
-            ticker.join(timeout=2.0)
-        if ticks is not None:
-            ticks.shutdown()
         if node is not None:
-            node.ticks.destroy_node()
             node.destroy_node()
         if rclpy.ok():
             rclpy.shutdown()
-
-
-
-def _spin_ticks(executor: Executor, stop: threading.Event) -> None:
-    # The events executor's spin() without a timeout busy-waits in the Kilted wheels: bounded waits.
-    try:
-        while executor.context.ok() and not stop.is_set():
-            executor.spin_once(timeout_sec=0.1)
-    except ExternalShutdownException:
-        pass
 
 
 if __name__ == "__main__":

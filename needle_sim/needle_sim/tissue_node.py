@@ -18,7 +18,6 @@ from rcl_interfaces.msg import (
 )
 from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
 from rclpy.executors import ExternalShutdownException
-from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
@@ -181,12 +180,7 @@ def main(args: list[str] | None = None) -> None:
     code = 0
     try:
         node = TissueSimNode()
-        # rclpy's C++ events executor: a fraction of the Python executor's CPU per callback.
-        # Its spin() without a timeout busy-waits (Kilted wheels), so it spins in bounded waits.
-        executor = EventsExecutor()
-        executor.add_node(node)
-        while executor.context.ok():
-            executor.spin_once(timeout_sec=0.5)
+        rclpy.spin(node)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except (NeedleError, InvalidParameterValueException, InvalidParameterTypeException) as exc:
