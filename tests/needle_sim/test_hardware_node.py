@@ -183,9 +183,10 @@ def test_with_sim_time_steps_follow_the_clock(ros_graph: RosGraph) -> None:
 
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
 def test_a_stop_signal_while_ticking_exits_cleanly(ros_graph: RosGraph, sig: signal.Signals) -> None:
-    """A ticking hardware_sim stopped by SIGINT or SIGTERM exits 0, twice per signal. (With its
-    ticks on a second thread's C++ events executor, tried and withdrawn, half of the stops
-    ended in "terminate called without an active exception", exit -6.)"""
+    """A ticking hardware_sim stopped by SIGINT or SIGTERM exits 0, twice per signal: a tick that
+    publishes as the signal shuts the context down is a normal stop, not a crash (it was exit 1
+    with "publisher's context is invalid"). (With the ticks on a second thread's C++ events
+    executor, tried and withdrawn, half of the stops ended in "terminate called", exit -6.)"""
     for _ in range(2):
         hw = Hw(ros_graph, {})
         wait_for(lambda: hw.executed is not None, timeout_s=10.0, what="hardware_sim ticking")
