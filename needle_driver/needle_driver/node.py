@@ -459,7 +459,7 @@ class DriverNode(LifecycleNode):
         return name or ""
 
     def _watch_source(self, sender: bytes) -> None:
-        """The running trajectory came from ``sender``: watch its process's lifeline (once per process).
+        """The running trajectory came from a new source ``sender``: watch its process's lifeline.
 
         The lifeline is found from the GID alone (``needle_core.lifeline.sender_process_key``),
         so it is watched from the first trajectory on, however new the publisher is.
@@ -508,7 +508,8 @@ class DriverNode(LifecycleNode):
             self._event(text, level="error")
             return
         spliced = result.spliced
-        if result.accepted:
+        if result.accepted and sender != self._running_sender:
+            # Once per source, not per trajectory: a closed loop splices up to hundreds a second.
             self._running_sender = sender
             self._watch_source(sender)
         # A closed loop splices up to hundreds of times a second: each one is on
