@@ -195,6 +195,7 @@ class Launcher:
         self.out = out
         self.ready_timeout_s = ready_timeout_s
         self.nodes: list[RunningNode] = []
+        self._starts: dict[str, int] = {}
         self._stop = threading.Event()
 
     @property
@@ -230,6 +231,12 @@ class Launcher:
 
     def _spawn(self, spec: NodeSpec) -> RunningNode:
         log_path = self.log_dir / f"{spec.name}.log"
+        # A node started again keeps its earlier run's log as name.1.log, name.2.log, ...
+        # (the current run is always name.log), so a restart does not erase the evidence.
+        earlier = self._starts.get(spec.name, 0)
+        if earlier and log_path.exists():
+            log_path.replace(self.log_dir / f"{spec.name}.{earlier}.log")
+        self._starts[spec.name] = earlier + 1
         log = open(log_path, "wb")
         proc = subprocess.Popen(
             spec.command(),
