@@ -21,7 +21,12 @@ Closed loop
     time to the planned end (at least ``min_correction_s``), so position and
     velocity are continuous, the strategy's path shape is kept, and it ends at
     rest. A tip pose older than ``stale_pose_timeout_s`` stops the rig (phase
-    ``holding``); fresh poses resume, ``max_hold_s`` of holding aborts.
+    ``holding``); fresh poses resume, ``max_hold_s`` of holding aborts. The
+    resumed motion keeps the goal's pace (it takes the time the plan had left
+    when the hold began) and the hard end moves by the time held. A pose already
+    stale when the goal starts (none since a tracker or tissue_sim restarted)
+    holds the start itself: nothing moves until a fresh pose arrives, then the
+    whole plan runs from there.
 Open loop
     Plans once and runs (the thesis's pre-planning); the outcome reports the
     final tip error as measured.
@@ -41,7 +46,7 @@ from ..errors import InputError, NeedleError, UnreachableError
 from ..trajectory import HermiteTrajectory, Trajectory, splice
 from .plan import Planner, violation_text
 from .splicing import blend, shift, stop_trajectory
-from .strategies import joint_hermite
+from .strategies import PlannedTrajectory, joint_hermite
 
 __all__ = [
     "Phase",
@@ -176,6 +181,8 @@ class InsertionController:
         self._deadline_s = math.inf
         self._last_replan = -math.inf
         self._hold_since: float | None = None
+        self._left_at_hold_s = 0.0
+        self._pending: PlannedTrajectory | None = None
         self._note = ""
         self._last: Published | None = None
 
@@ -276,8 +283,9 @@ class InsertionController:
             if not force and float(np.hypot(*(aim - self._aim))) < self.config.correction_deadband_m:
                 return None
         ts = obs.t_s + self.config.splice_lead_s
-        rest_s = self.planner.default_duration(self.planner.tip_xy(self._planned_q(ts)), aim)
-        te = max(self._end_s, ts + self.config.min_correction_s, ts + rest_s if force else 0.0)
+        # Forced (resuming after a hold): the rest takes the time the plan had left at the hold.
+        rest_s = self._left_at_hold_s if force else 0.0
+        te = max(self._end_s, ts + self.config.min_correction_s, ts + rest_s)
         delta = goal - np.asarray(self._act.sample(max(te, self._act.tf_s)).q)
         for _ in range(8):
             new = blend(self._act, t_splice_s=ts, t_end_s=te, delta=delta)
@@ -309,6 +317,16 @@ class InsertionController:
         except NeedleError as exc:
             self._end_s = obs.t_s
             return self._finish(obs, False, str(exc))
+        if self._stale(obs) is not None:
+            # No fresh tip pose to close the loop with: hold the start, nothing moves yet.
+            self._pending = planned
+            self.phase = Phase.HOLDING
+            self._hold_since = obs.t_s
+            return StepOutput(None, self._feedback(obs), None)
+        return self._begin(planned, obs)
+
+    def _begin(self, planned: PlannedTrajectory, obs: Observation) -> StepOutput:
+        """Publish the plan from ``obs.t_s`` (plus the splice lead)."""
         t0 = obs.t_s + self.config.splice_lead_s
         self._t_begin = t0
         # A hard end: corrections move the plan's end, but never past this (the
@@ -336,26 +354,34 @@ class InsertionController:
 
     def step(self, obs: Observation) -> StepOutput:
         """Advance one control tick."""
-        if self.phase == Phase.DONE or self._act is None:
+        if self.phase == Phase.DONE or (self._act is None and self._pending is None):
             return self._finish(obs, False, "step after done")
         cfg = self.config
         age = self._stale(obs)
         if age is not None:
             if self.phase != Phase.HOLDING:
+                assert self._act is not None  # a held start (no plan running) is HOLDING already
                 self.phase = Phase.HOLDING
                 self._hold_since = obs.t_s
+                self._left_at_hold_s = max(self._end_s - obs.t_s, 0.0)
                 ts = obs.t_s + cfg.splice_lead_s
                 stop = stop_trajectory(self.planner, self._act, t_s=ts)
                 held = self._publish(stop, t_s=ts, t_end_s=stop.tf_s, reason="hold: stale tip pose")
                 return StepOutput(held, self._feedback(obs), None)
             assert self._hold_since is not None
             if obs.t_s - self._hold_since > cfg.max_hold_s:
+                where = "; nothing moved (no fresh pose since the goal started)" if self._pending is not None else ""
                 return self._finish(obs, False, (
                     f"tip pose stale: {age:.3g} s old (stale_pose_timeout_s {cfg.stale_pose_timeout_s:g} s); "
-                    f"held {obs.t_s - self._hold_since:.3g} s, exceeding max_hold_s {cfg.max_hold_s:g} s"))
+                    f"held {obs.t_s - self._hold_since:.3g} s, exceeding max_hold_s {cfg.max_hold_s:g} s{where}"))
             return StepOutput(None, self._feedback(obs), None)
         if self.phase == Phase.HOLDING:
-            self._hold_since = None
+            assert self._hold_since is not None
+            held_s, self._hold_since = obs.t_s - self._hold_since, None
+            if self._pending is not None:
+                planned, self._pending = self._pending, None
+                return self._begin(planned, obs)
+            self._deadline_s += held_s  # the hold is not the plan's time
             self.phase = Phase.INSERTING
             resumed = self._retarget(obs, force=True)
             self._last_replan = obs.t_s

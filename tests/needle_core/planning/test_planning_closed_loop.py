@@ -183,3 +183,75 @@ def test_an_unreachable_corrected_aim_is_aimed_at_as_far_as_the_workspace_allows
     assert 0.0029 - 1.6e-6 < p[1] < 0.0029
     np.testing.assert_allclose(planner.tip_xy(planner.actuation.to_joints(a[None, :], np.zeros((1, 2)))[0][0]), p,
                                atol=1e-9)
+
+
+def _run_with_tip(tip_at, *, t_max: float = 20.0, **cfg):
+    """Step at DT; ``tip_at(t, rig)`` gives the observation's (tip_xy_m, tip_t_s) at time t."""
+    rig = IdealRig(PROTO.profile.geometry.lengths_m, PROTO.home_q(), offset_m=(0.0, 0.001))
+    ctrl = InsertionController(planner=PROTO, target_xy_m=TARGET, duration_s=2.0, strategy="",
+                               config=ControllerConfig(closed_loop=True, **cfg))
+
+    def observe(t: float):
+        q, _ = rig.state(t)
+        tip, tip_t = tip_at(t, rig)
+        return rig.observe(t)._replace(tip_xy_m=tip, tip_t_s=tip_t)
+
+    t = 0.0
+    outs = [ctrl.start(observe(t))]
+    rig.accept(outs[-1].publish)
+    while outs[-1].outcome is None and t < t_max:
+        t = round(t + DT, 10)
+        outs.append(ctrl.step(observe(t)))
+        rig.accept(outs[-1].publish)
+    return rig, outs, t
+
+
+def test_a_pose_stale_at_the_start_holds_the_start_then_runs_the_whole_plan() -> None:
+    """The last pose is 5 s old (its tracker restarted) until t = 1 s: nothing moves before then;
+    afterwards the plan runs with the goal's own duration (2 s) and reaches the target."""
+    old = TARGET + 0.05
+
+    def tip_at(t, rig):
+        return (old, -5.0) if t < 1.0 else (rig.true_tip(t), t)
+
+    rig, outs, t = _run_with_tip(tip_at, stale_pose_timeout_s=0.2, max_hold_s=2.0)
+    assert outs[0].publish is None and outs[0].feedback.phase == Phase.HOLDING
+    first = rig.running[0]
+    assert first.t0_s >= 1.0 and first.reason == "plan"
+    assert first.joints.knot_t_s[-1] == pytest.approx(2.0)  # the whole plan, at the goal's duration
+    o = outs[-1].outcome
+    assert o.success, o.message
+    assert t <= 1.0 + 2.0 + 0.5  # fresh pose, the 2 s plan, a few ticks to settle
+    check_published(rig)
+
+
+def test_a_pose_that_never_comes_fresh_fails_the_goal_without_moving() -> None:
+    rig, outs, t = _run_with_tip(lambda t, rig: (TARGET, -5.0), stale_pose_timeout_s=0.2, max_hold_s=0.6)
+    o = outs[-1].outcome
+    assert not o.success and "nothing moved" in o.message and "max_hold_s 0.6 s" in o.message
+    assert rig.running == []
+
+
+def _dropout(t0: float, t1: float):
+    return lambda t, rig: (None, None) if t0 < t < t1 else (rig.true_tip(t), t)
+
+
+def test_resuming_after_a_hold_keeps_the_goals_pace() -> None:
+    """Poses lost from 0.6 to 1.5 s of a 2 s insertion: held from 0.8 s (0.6 + stale_pose_timeout_s),
+    with 2.05 - 0.8 = 1.25 s of the plan left. Resumed at 1.5 s, it ends by 1.5 + 1.25 + settling,
+    not at the planner's default speed (3 mm/s over the ~20 mm left: ~6 s)."""
+    rig, outs, t = _run_with_tip(_dropout(0.6, 1.5), stale_pose_timeout_s=0.2, max_hold_s=5.0)
+    o = outs[-1].outcome
+    assert Phase.HOLDING in {x.feedback.phase for x in outs} and o.success, o.message
+    assert t <= 1.5 + 1.25 + 0.6
+    check_published(rig)
+
+
+def test_the_hard_end_moves_by_the_time_held() -> None:
+    """Held 5.7 s (0.8 to 6.5 s) of a 2 s insertion: the resumed rest ends near 7.8 s, after the
+    unmoved hard end (0.05 + 2 x 2 + settle_timeout_s 3 = 7.05 s); it must still reach the target."""
+    rig, outs, t = _run_with_tip(_dropout(0.6, 6.5), stale_pose_timeout_s=0.2, max_hold_s=6.0)
+    o = outs[-1].outcome
+    assert o.success, o.message
+    assert t > 7.05
+    check_published(rig)
