@@ -622,6 +622,12 @@ def main(args: list[str] | None = None) -> None:
         rclpy.spin(node)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
+    except Exception:
+        # A stop signal shuts the context down at once. A callback under way can then fail
+        # ("publisher's context is invalid"), or the executor's take of a message (pybind11's
+        # "Unable to convert call argument"). That is a normal stop, not a crash.
+        if node is None or node.context.ok():
+            raise
     finally:
         if node is not None:
             node.safety.destroy_node()
@@ -635,6 +641,9 @@ def _spin_safety(executor: SingleThreadedExecutor) -> None:
         executor.spin()
     except ExternalShutdownException:
         pass
+    except Exception:
+        if executor.context.ok():  # else a stop signal's shutdown caught it mid-callback: a normal stop
+            raise
 
 
 if __name__ == "__main__":

@@ -12,7 +12,6 @@ from typing import Any
 import rclpy
 from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, SetParametersResult
 from rclpy.executors import ExternalShutdownException
-from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy, HistoryPolicy
 from diagnostic_msgs.msg import DiagnosticArray
@@ -229,9 +228,10 @@ def main(args: list[str] | None = None) -> None:
         rclpy.spin(node)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
-    except _rclpy.RCLError:
-        # A stop signal shuts the context down at once; a tick publishing at that moment gets
-        # "publisher's context is invalid". That is a normal stop, not a crash.
+    except Exception:
+        # A stop signal shuts the context down at once. A callback under way can then fail
+        # ("publisher's context is invalid"), or the executor's take of a message (pybind11's
+        # "Unable to convert call argument"). That is a normal stop, not a crash.
         if node is None or node.context.ok():
             raise
     finally:

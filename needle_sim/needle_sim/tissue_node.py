@@ -187,6 +187,12 @@ def main(args: list[str] | None = None) -> None:
         # A bad parameter stops the node before it starts, with one line naming it.
         sys.stderr.write(f"tissue_sim: {exc}\n")
         code = 2
+    except Exception:
+        # A stop signal shuts the context down at once. A callback under way can then fail
+        # ("publisher's context is invalid"), or the executor's take of a message (pybind11's
+        # "Unable to convert call argument"). That is a normal stop, not a crash.
+        if node is None or node.context.ok():
+            raise
     finally:
         if node is not None:
             node.destroy_node()

@@ -3,7 +3,10 @@
 from __future__ import annotations
 
 import math
+import signal
+import time
 
+import pytest
 from builtin_interfaces.msg import Time
 from geometry_msgs.msg import PoseStamped
 from sensor_msgs.msg import JointState
@@ -122,3 +125,25 @@ def test_a_bad_parameter_stops_the_node_with_one_line_naming_it(ros_graph: RosGr
     wait_for(lambda: not proc.alive(), timeout_s=20.0, what="tissue_sim to refuse the parameter")
     assert proc.proc is not None and proc.proc.returncode == 2
     assert "tissue_profile: got 'spleen'" in proc.output()
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
+def test_a_stop_signal_while_publishing_exits_cleanly(ros_graph: RosGraph, sig: signal.Signals) -> None:
+    """A tissue_sim publishing at 500 Hz (fed joint states at 500 Hz) stopped by SIGINT or SIGTERM
+    exits 0, three times per signal: a publish caught by the signal's shutdown is a normal stop."""
+    feed = ros_graph.node.create_publisher(JointState, "/needle/joint_states", 10)
+    timer = ros_graph.node.create_timer(0.002, lambda: feed.publish(_js(time.time(), [0.1, 0.0, 0.0])))
+    poses: list[PoseStamped] = []
+    ros_graph.node.create_subscription(PoseStamped, "/needle/tip_pose", poses.append, 10)
+    try:
+        for _ in range(3):
+            proc = ros_graph.spawn("needle_sim", "tissue_sim", params={"publish_rate_hz": 500.0})
+            n0 = len(poses)
+            wait_for(lambda: len(poses) > n0 + 50, timeout_s=15.0, what="tissue_sim publishing")
+            proc.signal(sig)
+            assert proc.proc is not None
+            code = proc.proc.wait(timeout=10.0)
+            out = proc.output()
+            assert code == 0 and "Traceback" not in out, f"{sig.name}: exit {code}: {out[-1500:]}"
+    finally:
+        ros_graph.node.destroy_timer(timer)

@@ -6,7 +6,8 @@ Plausible ones start at the latest /needle/joint_states positions and move a
 little, so an unlatched driver would accept them; the rest are rejected by the
 driver's validation. ``--plausible`` is their fraction (the rest split evenly
 between out-of-limit and malformed); ``--rate-hz`` messages per second; the
-counts sent are published on /fault/flood_stats (JSON) twice a second.
+counts sent are published on /fault/flood_stats (JSON) ten times a second (a test counting
+what was sent in a window is then off by at most 0.1 s of it).
 """
 
 from __future__ import annotations
@@ -51,7 +52,7 @@ class Flooder(Node):
         self.sent = {"plausible": 0, "malformed": 0, "out_of_limit": 0}
         self._lock = threading.Lock()
         self.create_timer(1.0 / rate_hz, self._flood)
-        self.create_timer(0.5, lambda: self._stats.publish(String(data=json.dumps({"node": name, **self.sent}))))
+        self.create_timer(0.1, lambda: self._stats.publish(String(data=json.dumps({"node": name, **self.sent}))))
 
     def _state(self, msg: JointState) -> None:
         pos = dict(zip(msg.name, msg.position))
