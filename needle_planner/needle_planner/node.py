@@ -217,8 +217,12 @@ class PlannerNode(Node):
         topic = self.resolve_topic_name
         self.inputs.create_subscription(JointState, topic("/needle/motor_states"), self._on_motor_states,
                                         qos_profile_sensor_data)
-        self.inputs.create_subscription(JointState, topic("/needle/joint_states"), self._on_joint_state,
-                                        qos_profile_sensor_data)
+        # The 500 Hz joint states are only ever read as "the newest": they are taken when an
+        # observation is made, from a subscription no executor waits on (its own node, never
+        # spun), so they cost no wake-up per message.
+        self.samples = rclpy.create_node(f"{self.get_name()}_samples", context=self.context,
+                                         use_global_arguments=False)
+        self._joint_states = NewestMessage(self.samples, JointState, topic("/needle/joint_states"))
         self.inputs.create_subscription(PoseStamped, topic("/needle/tip_pose"), self._on_tip_pose, qos_profile_sensor_data)
         # The driver says when it stops a trajectory itself (watchdog, e-stop, clock, deactivate):
         # the goal then ends with that reason instead of sending corrections nothing runs.
@@ -308,12 +312,16 @@ class PlannerNode(Node):
     def _now_ns(self) -> int:
         return int(self.get_clock().now().nanoseconds)
 
-    def _on_joint_state(self, msg: JointState) -> None:
-        q = cv.joint_state_to_q(msg, self._planner.profile.joint_names)
-        if q is None:
-            return
-        stamp = cv.time_to_ns(msg.header.stamp)
+    def _take_joint_state(self) -> None:
+        """The newest /needle/joint_states message, if one came since the last take, becomes ``_q``."""
         with self._lock:
+            msg = self._joint_states.take()
+            if msg is None:
+                return
+            q = cv.joint_state_to_q(msg, self._planner.profile.joint_names)
+            if q is None:
+                return
+            stamp = cv.time_to_ns(msg.header.stamp)
             self._q, self._q_ns = q, stamp if stamp > 0 else self._now_ns()
 
     def _on_tip_pose(self, msg: PoseStamped) -> None:
@@ -329,6 +337,7 @@ class PlannerNode(Node):
 
     def destroy_node(self) -> None:
         self._lifeline.close()
+        self.samples.destroy_node()
         super().destroy_node()
 
     def _on_driver_event(self, msg: String) -> None:
@@ -394,6 +403,7 @@ class PlannerNode(Node):
                 f"is the driver running?")
 
     def _observe(self, epoch_ns: int) -> Observation:
+        self._take_joint_state()
         now = self._now_ns()
         with self._lock:
             q, q_ns, tip, tip_ns = self._q, self._q_ns, self._tip, self._tip_ns
@@ -409,6 +419,7 @@ class PlannerNode(Node):
     def _on_plan(self, request: PlanInsertion.Request, response: PlanInsertion.Response) -> PlanInsertion.Response:
         try:
             planner = self._planner
+            self._take_joint_state()
             with self._lock:
                 start_q = None if self._q is None else self._q.copy()
             if start_q is not None:
@@ -563,6 +574,24 @@ class PlannerNode(Node):
             goal_handle.abort()
         self.get_logger().info(f"insert goal finished: {o.message}")
         return result
+
+
+class NewestMessage:
+    """The newest message of a topic, taken on demand: no callback, no executor wake-up per message.
+
+    ``node`` must not be spun by any executor. The queue holds one message (keep-last 1, best
+    effort, so any publisher matches), so a take is the newest or None (nothing since the last).
+    """
+
+    def __init__(self, node: Node, msg_type: Any, topic: str) -> None:
+        qos = QoSProfile(depth=1, reliability=QoSReliabilityPolicy.BEST_EFFORT)
+        self._sub = node.create_subscription(msg_type, topic, lambda _msg: None, qos)
+
+    def take(self) -> Any:
+        """The newest message that arrived since the last take, or None."""
+        with self._sub.handle:
+            got = self._sub.handle.take_message(self._sub.msg_type, self._sub.raw)
+        return None if got is None else got[0]
 
 
 class _GoalRun:
