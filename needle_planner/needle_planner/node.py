@@ -220,8 +220,9 @@ class PlannerNode(Node):
         # The 500 Hz joint states are only ever read as "the newest": they are taken when an
         # observation is made, from a subscription no executor waits on (its own node, never
         # spun), so they cost no wake-up per message.
+        # No parameter services on it: nothing would answer them.
         self.samples = rclpy.create_node(f"{self.get_name()}_samples", context=self.context,
-                                         use_global_arguments=False)
+                                         use_global_arguments=False, start_parameter_services=False)
         self._joint_states = NewestMessage(self.samples, JointState, topic("/needle/joint_states"))
         self.inputs.create_subscription(PoseStamped, topic("/needle/tip_pose"), self._on_tip_pose, qos_profile_sensor_data)
         # The driver says when it stops a trajectory itself (watchdog, e-stop, clock, deactivate):
