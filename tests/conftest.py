@@ -4,7 +4,10 @@
 from __future__ import annotations
 
 import os
+import re
+import shutil
 import sys
+import time
 from pathlib import Path
 from typing import Any, Callable, Iterator
 
@@ -56,3 +59,39 @@ def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item
         if "/tests/integration/" in path or "/tests/needle_sim/test_hardware_node" in path \
                 or "/tests/needle_sim/test_tissue_node" in path:
             item.add_marker(pytest.mark.flaky(reruns=2, reruns_delay=1))
+
+
+KEPT_LOGS = Path(__file__).resolve().parents[1] / "out" / "test-logs"
+_KEEP_INTO = pytest.StashKey[Path]()
+
+
+def kept_logs_dir(nodeid: str, *, into: Path = KEPT_LOGS) -> Path:
+    """Where a failed test's logs go: ``into``/<time>-<test name>."""
+    name = re.sub(r"[^A-Za-z0-9_.-]+", "_", nodeid.split("::", 1)[-1])[:80]
+    return into / f"{time.strftime('%Y%m%d-%H%M%S')}-{name}"
+
+
+def keep_logs(tmp: Path, dest: Path) -> int:
+    """Copy every ``*.log`` under ``tmp`` (the node logs of a rig or graph) to ``dest``, keeping
+    their folders; how many. pytest keeps only its last three base temp folders, so a failed
+    soak's logs would be gone two runs later."""
+    logs = sorted(tmp.rglob("*.log"))
+    for log in logs:
+        target = dest / log.relative_to(tmp)
+        target.parent.mkdir(parents=True, exist_ok=True)
+        shutil.copy2(log, target)
+    return len(logs)
+
+
+@pytest.hookimpl(hookwrapper=True)
+def pytest_runtest_makereport(item: pytest.Item, call: pytest.CallInfo[None]) -> Iterator[None]:
+    """A failed test's node logs are kept in out/test-logs/ once it has torn down (its nodes
+    stopped and flushed); the failure's report names the folder."""
+    outcome = yield
+    report = outcome.get_result()
+    tmp = getattr(item, "funcargs", {}).get("tmp_path")
+    if report.when == "call" and report.failed and isinstance(tmp, Path):
+        dest = item.stash[_KEEP_INTO] = kept_logs_dir(item.nodeid)
+        report.sections.append(("kept logs", f"the node logs (*.log under {tmp}) are copied to {dest} after teardown"))
+    if report.when == "teardown" and _KEEP_INTO in item.stash and isinstance(tmp, Path):
+        keep_logs(tmp, item.stash[_KEEP_INTO])
