@@ -153,7 +153,8 @@ class PlannerNode(Node):
 
     Subscriptions
     -------------
-    /needle/motor_states (sensor_msgs/JointState: the driver's commanded steps, which goals are planned from), /needle/joint_states (sensor_msgs/JointState), /needle/tip_pose
+    /needle/motor_states (sensor_msgs/JointState: the driver's commanded steps, which goals are planned from), /needle/joint_states (sensor_msgs/JointState; the newest taken when an observation is made, on the
+    planner_samples node: see NewestMessage), /needle/tip_pose
     (geometry_msgs/PoseStamped), /diagnostics (diagnostic_msgs/DiagnosticArray:
     status 'driver', key 'estop_latched'), /needle/driver_events (std_msgs/String: the driver's
     stops, and its 'stop settled:' event a watchdog re-plan waits for).
