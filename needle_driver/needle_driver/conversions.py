@@ -22,6 +22,7 @@ from std_msgs.msg import Header
 from trajectory_msgs.msg import JointTrajectory
 
 from needle_core.actuation import JointTrajectoryData
+from needle_core.chunking import LINK_PROBE_TRAJECTORY_ID
 from needle_interfaces.msg import StepPulseTrain
 
 from .backends import MOTORS, OutgoingChunk
@@ -34,6 +35,8 @@ __all__ = [
     "trajectory_from_msg",
     "start_from_msg",
     "chunk_to_msg",
+    "link_probe_msg",
+    "link_answer_from_msg",
     "abort_to_msg",
     "stop_report_from_msg",
     "motor_states_msg",
@@ -92,6 +95,22 @@ def chunk_to_msg(chunk: OutgoingChunk, *, stamp: Time) -> StepPulseTrain:
     m.dir_setup = float(chunk.rules.dir_setup_s)
     m.dir_hold = float(chunk.rules.dir_hold_s)
     return m
+
+
+def link_probe_msg(probe: int, *, stamp: Time) -> StepPulseTrain:
+    """A link probe (``needle_core.chunking.is_link_probe``): no motor, no steps, trajectory id 0;
+    ``sequence`` is its number, which hardware_sim's answer carries back."""
+    m = StepPulseTrain()
+    m.header.stamp = stamp
+    m.trajectory_id = LINK_PROBE_TRAJECTORY_ID
+    m.sequence = int(probe)
+    return m
+
+
+def link_answer_from_msg(msg: Header) -> int | None:
+    """``/needle/step_link``: the number of the probe answered (``frame_id``), None if it is not one."""
+    text = str(msg.frame_id)
+    return int(text) if text.isdigit() and len(text) <= 10 else None
 
 
 def abort_to_msg(at_s: float, trajectory_id: int) -> Header:

@@ -198,6 +198,10 @@ class DriverCore:
         self.backend.close()
 
     # ---------------------------------------------------------------- commanded state
+    def at_rest(self, now_s: float) -> bool:
+        """No motion runs or is due: the next trajectory would start from rest, not splice."""
+        return not self._running and now_s >= self._t_end_s
+
     def positions_steps(self) -> dict[str, int]:
         """Commanded motor positions at the end of everything sent (steps)."""
         return {m: b.sent_position for m, b in self._books.items()}

@@ -17,7 +17,7 @@ from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescri
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
 from rclpy.duration import Duration
-from rclpy.event_handler import SubscriptionEventCallbacks
+from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallbacks
 from rclpy.qos import HistoryPolicy, LivelinessPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.subscription import Subscription
 from sensor_msgs.msg import JointState
@@ -38,15 +38,19 @@ from .conversions import (
     stop_report_from_msg,
     chunk_to_msg,
     diagnostics_msg,
+    link_answer_from_msg,
+    link_probe_msg,
     motor_states_msg,
     start_from_msg,
     trajectory_from_msg,
 )
 from .core import LIMIT_POLICIES, DriverConfig, DriverCore
+from .link import StepLink
 
 __all__ = ["DriverNode", "main", "PARAMETERS", "check_parameter", "TRAJECTORY_TOPIC"]
 
 TRAJECTORY_TOPIC = "/needle/joint_trajectory"
+LINK_TOPIC = "/needle/step_link"
 STREAM_PERIOD_S = 0.01
 DIAGNOSTICS_PERIOD_S = 1.0
 CLOCK_CHECK_PERIOD_S = 0.05  # steady time between checks of the ROS clock
@@ -170,6 +174,10 @@ class DriverNode(LifecycleNode):
         publisher must offer a lease no longer (else DDS never connects them).
         The publishing process's lifeline (``needle_core.lifeline``), when it runs
         on this host and holds one, is watched too: its ending trips the watchdog at once.
+    /needle/step_link : std_msgs/Header (reliable; backend ``sim``)
+        hardware_sim's answers to the link probes. A trajectory from rest waits for
+        one (``LINK_TIMEOUT_S``) when the readers of the chunks changed, and is
+        refused without it.
     /needle/step_abort_done : sensor_msgs/JointState (reliable; backend ``sim``)
         hardware_sim's report of each abort: steps that ran past the cut join the
         commanded count (``DriverCore.confirm_stop``); until it comes (at most
@@ -178,6 +186,8 @@ class DriverNode(LifecycleNode):
     Publishes
     ---------
     /needle/step_pulses : needle_interfaces/StepPulseTrain (reliable; backend ``sim``)
+        The chunks; before a motion from rest, link probes (no motor, no steps,
+        trajectory id 0) until hardware_sim answers one (``needle_driver.link``).
     /needle/step_abort : std_msgs/Header (reliable; backend ``sim``)
         Steps at or after ``stamp`` of trajectories <= ``int(frame_id)`` are dropped.
     /needle/motor_states : sensor_msgs/JointState
@@ -187,7 +197,8 @@ class DriverNode(LifecycleNode):
     /diagnostics : diagnostic_msgs/DiagnosticArray
         Status ``driver``: lifecycle_state, phase, estop_latched, trajectories_accepted,
         trajectories_rejected, last_rejection, time_scale, trajectory_id, chunks_sent,
-        watchdog_trips, late_chunks, steps_commanded.<motor>, step_pulse_subscribers.
+        watchdog_trips, late_chunks, steps_commanded.<motor>, step_pulse_subscribers; backend
+        ``sim``: step_link (confirmed / unconfirmed), step_link_probes, step_link_last_wait_s.
 
     Services
     --------
@@ -211,7 +222,9 @@ class DriverNode(LifecycleNode):
         self._entities: list[Any] = []
         self._alive_writers: int | None = None
         self._lease_watch: Subscription | None = None  # on the safety node (see on_configure)
+        self._link_answers: Subscription | None = None  # on the safety node: hardware_sim's answers
         self._pulses_pub: Any = None
+        self._link: StepLink | None = None  # backend sim: the probe-and-answer check of /needle/step_pulses
         self._stream_timers: list[Any] = []
         self._events_pub = self.create_publisher(String, "/needle/driver_events", 50)
         self._diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
@@ -294,12 +307,18 @@ class DriverNode(LifecycleNode):
             self._event(f"configure failed: {exc}", level="error")
             return TransitionCallbackReturn.FAILURE
         reliable = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST)
-        pulses = self.create_publisher(StepPulseTrain, "/needle/step_pulses", reliable)
+        link: StepLink | None = None
+        pulses = self.create_publisher(StepPulseTrain, "/needle/step_pulses", reliable, event_callbacks=(
+            PublisherEventCallbacks(matched=lambda info: self._on_pulses_matched(info, link))))
         aborts = self.create_publisher(Header, "/needle/step_abort", reliable)
         clock = self.get_clock()
 
         def publish_chunk(chunk: OutgoingChunk) -> None:
             pulses.publish(chunk_to_msg(chunk, stamp=clock.now().to_msg()))
+
+        if config.backend == "sim":
+            link = StepLink(lambda n: pulses.publish(link_probe_msg(n, stamp=clock.now().to_msg())),
+                            pulses.get_subscription_count)
 
         def publish_abort(at_s: float, trajectory_id: int) -> None:
             aborts.publish(abort_to_msg(at_s, trajectory_id))
@@ -313,6 +332,7 @@ class DriverNode(LifecycleNode):
             publish_chunk=publish_chunk,
             publish_abort=publish_abort,
             subscriber_count=pulses.get_subscription_count,
+            link=link,
             stop_reports=config.backend == "sim",
         )
         try:
@@ -330,7 +350,11 @@ class DriverNode(LifecycleNode):
             # hardware_sim makes the cut when the abort arrives and says what ran past it.
             self._entities.append(self.create_subscription(JointState, "/needle/step_abort_done",
                                                            self._on_stop_report, reliable))
+            # The answers come on the safety thread: a trajectory from rest waits for one on this one.
+            self._link_answers = self.safety.create_subscription(
+                Header, LINK_TOPIC, lambda msg: self._on_link_answer(msg, link), reliable)
         self._pulses_pub = pulses
+        self._link = link
         self._motor_pub = self.create_publisher(JointState, "/needle/motor_states", 10)
         self._entities.append(self._motor_pub)
         qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
@@ -412,10 +436,12 @@ class DriverNode(LifecycleNode):
             else:
                 self.destroy_publisher(e)
         self._entities = []
-        if self._lease_watch is not None:
-            self.safety.destroy_subscription(self._lease_watch)
-            self._lease_watch = None
+        for sub in (self._lease_watch, self._link_answers):
+            if sub is not None:
+                self.safety.destroy_subscription(sub)
+        self._lease_watch = self._link_answers = None
         self._pulses_pub = None
+        self._link = None
         if core is not None:
             try:
                 core.close()
@@ -444,7 +470,27 @@ class DriverNode(LifecycleNode):
             traj = f"rejected: malformed JointTrajectory ({exc})"
         gid = info.get("publisher_gid") if isinstance(info, dict) else None
         sender = bytes(gid["data"])[:16] if isinstance(gid, dict) and "data" in gid else b""
+        core = self.core
+        if core is not None and not isinstance(traj, str) and core.at_rest(self._now_s()):
+            # Before a motion from rest, hardware_sim must have answered a link probe (see
+            # needle_driver.link). The wait is outside the core lock: an e-stop meanwhile is
+            # not delayed, and the latch it sets refuses this trajectory below.
+            problem = core.backend.confirm_link()
+            if problem:
+                traj = f"rejected: {problem}"
         self._submit(traj, start_from_msg(msg), sender)
+
+    def _on_pulses_matched(self, info: Any, link: StepLink | None) -> None:
+        if link is not None and info.current_count_change > 0:
+            link.invalidate()  # a new reader: the next motion from rest asks for an answer again
+
+    def _on_link_answer(self, msg: Header, link: StepLink | None) -> None:
+        probe = link_answer_from_msg(msg)
+        if link is None or probe is None:
+            self.get_logger().warning(f"{LINK_TOPIC}: frame_id {msg.frame_id!r} ignored (expected a probe number)",
+                                      throttle_duration_sec=5.0)
+            return
+        link.on_answer(probe)
 
     def _source_name(self, sender: bytes) -> str:
         """The full name of the node whose publisher has GID ``sender``, for messages only
@@ -564,6 +610,13 @@ class DriverNode(LifecycleNode):
         pulses = self._pulses_pub
         extra = {"step_pulse_subscribers": str(pulses.get_subscription_count() if pulses is not None else 0),
                  "clock": self._clock_note or "ok"}
+        link = self._link
+        if link is not None:
+            # Whether hardware_sim has answered a link probe since the readers last changed
+            # (a match reported after the answer counts as a change: the next motion asks again).
+            extra.update({"step_link": "confirmed" if link.confirmed else "unconfirmed",
+                          "step_link_probes": str(link.probes_sent),
+                          "step_link_last_wait_s": f"{link.last_wait_s:.3f}"})
         self._last_diagnostics_s = time.monotonic()
         self._diag_pub.publish(diagnostics_msg(status, stamp=self.get_clock().now().to_msg(),
                                                lifecycle_state=self._state_label(), backend=backend,

@@ -17,6 +17,7 @@ from needle_interfaces.msg import StageLoad, StepPulseTrain
 __all__ = [
     "time_to_s",
     "chunk_from_msg",
+    "link_answer_msg",
     "abort_from_msg",
     "load_from_msg",
     "joint_state_msg",
@@ -55,6 +56,11 @@ def chunk_from_msg(msg: StepPulseTrain) -> ReceivedChunk:
         pulse_width_s=float(msg.pulse_width),
         rules=rules,
     )
+
+
+def link_answer_msg(probe: StepPulseTrain) -> Header:
+    """``/needle/step_link``: the answer to a link probe (its stamp; its number as ``frame_id``)."""
+    return Header(stamp=probe.header.stamp, frame_id=str(int(probe.sequence)))
 
 
 def abort_from_msg(msg: Header) -> tuple[float, int]:

@@ -19,6 +19,7 @@ from sensor_msgs.msg import JointState
 from builtin_interfaces.msg import Time
 from std_msgs.msg import Header
 
+from needle_core.chunking import is_link_probe
 from needle_core.errors import NeedleError
 from needle_core.motor_sim import HardwareModel
 from needle_core.profiles import load_profile
@@ -31,6 +32,7 @@ from .hardware_conversions import (
     diagnostics_msg,
     fill_executed,
     fill_joint_state,
+    link_answer_msg,
     load_from_msg,
 )
 
@@ -78,7 +80,8 @@ class HardwareSimNode(Node):
     Subscribes
     ----------
     /needle/step_pulses : needle_interfaces/StepPulseTrain (reliable)
-        Chunks of exact step times; every timing rule is checked on arrival.
+        Chunks of exact step times; every timing rule is checked on arrival. A link
+        probe (no motor, no steps, trajectory id 0) is answered on /needle/step_link.
     /needle/step_abort : std_msgs/Header
         Drop queued steps at or after ``stamp`` of trajectories up to ``int(frame_id)``.
     /needle/stage_load : needle_interfaces/StageLoad
@@ -94,6 +97,10 @@ class HardwareSimNode(Node):
         One per abort, with the abort's header: ``stage``/``swim`` net steps executed at or
         after the cut because the abort came late (position), and how many (effort). The
         driver adds them to its count, as a host reads a controller's step counter after a stop.
+    /needle/step_link : std_msgs/Header (reliable)
+        One answer per link probe: its stamp, and its ``sequence`` as ``frame_id``. It tells
+        the driver that this reader has matched its writer, so steps sent now arrive
+        (``needle_driver.link``).
     /diagnostics : diagnostic_msgs/DiagnosticArray
         Every violation count, stall, steps received/executed/lost.
     """
@@ -132,6 +139,7 @@ class HardwareSimNode(Node):
         self._executed_pub = self.create_publisher(JointState, "/needle/motor_states_executed", 10)
         self._diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
         self._abort_done_pub = self.create_publisher(JointState, "/needle/step_abort_done", reliable)
+        self._link_pub = self.create_publisher(Header, "/needle/step_link", reliable)
         # One message per tick topic, refilled every tick (publish serialises it at once);
         # both headers share one stamp, as one to_msg() per tick did.
         self._stamp = Time()
@@ -170,6 +178,9 @@ class HardwareSimNode(Node):
                 self.model.new_session()
                 self.get_logger().info("step pulses from a new driver: trajectory ids start afresh")
             self._sender = sender
+        if is_link_probe(str(msg.motor), int(msg.trajectory_id), len(msg.step_offsets)):
+            self._link_pub.publish(link_answer_msg(msg))  # this reader has matched the driver: say so
+            return
         found = self.model.receive(chunk_from_msg(msg), now_s=arrived)
         if found:
             self._last_violation = f"{found[0].kind}: {found[0].motor} trajectory {found[0].trajectory_id} " \

@@ -21,7 +21,20 @@ from numpy.typing import NDArray
 from .errors import TrajectoryError
 from .steps import StepSchedule
 
-__all__ = ["PulseChunk", "ChunkCursor", "chunk_schedule"]
+__all__ = ["PulseChunk", "ChunkCursor", "chunk_schedule", "LINK_PROBE_TRAJECTORY_ID", "is_link_probe"]
+
+LINK_PROBE_TRAJECTORY_ID = 0
+"""Trajectory ids start at 1: a chunk with id 0, no motor and no steps is a link probe."""
+
+
+def is_link_probe(motor: str, trajectory_id: int, n_steps: int) -> bool:
+    """Whether a chunk with these fields is the driver's link probe, not a command.
+
+    The driver sends one before a motion from rest and the consumer answers it
+    (``needle_driver.link``); it moves nothing and is not compared in a replay.
+    """
+    return motor == "" and trajectory_id == LINK_PROBE_TRAJECTORY_ID and n_steps == 0
+
 
 
 class PulseChunk(NamedTuple):

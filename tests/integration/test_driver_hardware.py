@@ -25,6 +25,7 @@ from std_msgs.msg import String
 from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory
 
+from needle_core.chunking import is_link_probe
 from needle_interfaces.msg import StepPulseTrain
 from rosutil import RosGraph, wait_for
 
@@ -46,19 +47,20 @@ class Rig:
     """The two processes plus what the test node sees of them."""
 
     def __init__(self, graph: RosGraph, *, driver: dict[str, Any] | None = None, hw: dict[str, Any] | None = None,
-                 configure: bool = True, own_publisher: bool = True) -> None:
+                 configure: bool = True, own_publisher: bool = True, hardware: bool = True) -> None:
         self.graph = graph
         node = graph.node
-        self.hw = graph.spawn("needle_sim", "hardware_sim", params=hw or {})
+        self.hw = graph.spawn("needle_sim", "hardware_sim", params=hw or {}) if hardware else None
         self.driver = graph.spawn("needle_driver", "driver", params={"lead_s": LEAD_S, **(driver or {})})
         self.events: list[str] = []
-        self.pulses: list[StepPulseTrain] = []
+        self.pulses: list[StepPulseTrain] = []  # the chunks that command steps
+        self.probes: list[StepPulseTrain] = []  # the driver's link probes (needle_driver.link)
         self.diag: dict[str, dict[str, str]] = {}
         self.diag_count = 0
         self.commanded: JointState | None = None
         self.executed: JointState | None = None
         node.create_subscription(String, "/needle/driver_events", lambda m: self.events.append(m.data), 100)
-        node.create_subscription(StepPulseTrain, "/needle/step_pulses", self.pulses.append,
+        node.create_subscription(StepPulseTrain, "/needle/step_pulses", self._on_pulses,
                                  QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE))
         node.create_subscription(DiagnosticArray, "/diagnostics", self._on_diag, 50)
         node.create_subscription(JointState, "/needle/motor_states", self._on_commanded, 10)
@@ -69,17 +71,22 @@ class Rig:
         self.estop = graph.wait_for_service(Trigger, "/needle/estop")
         self.reset = graph.wait_for_service(Trigger, "/needle/reset")
         self.set_params = graph.wait_for_service(SetParameters, "/driver/set_parameters")
-        wait_for(lambda: "hardware_sim" in self.diag, timeout_s=30.0, what="hardware_sim diagnostics")
+        if hardware:
+            wait_for(lambda: "hardware_sim" in self.diag, timeout_s=30.0, what="hardware_sim diagnostics")
         if configure:
             assert self.transition(Transition.TRANSITION_CONFIGURE)
             assert self.transition(Transition.TRANSITION_ACTIVATE)
             assert self.state() == "active"
             # hardware_sim and this test both receive the chunks: wait until the driver sees both.
-            wait_for(lambda: int(self.diag.get("driver", {}).get("step_pulse_subscribers", "0")) >= 2,
+            wait_for(lambda: int(self.diag.get("driver", {}).get("step_pulse_subscribers", "0")) >= 1 + hardware,
                      timeout_s=20.0, what="the driver's step-pulse publisher matched to hardware_sim")
             if own_publisher:
                 wait_for(lambda: self.traj_pub.get_subscription_count() > 0, timeout_s=20.0,
                          what="driver subscription")
+
+    def _on_pulses(self, msg: StepPulseTrain) -> None:
+        probe = is_link_probe(msg.motor, msg.trajectory_id, len(msg.step_offsets))
+        (self.probes if probe else self.pulses).append(msg)
 
     def _on_diag(self, msg: DiagnosticArray) -> None:
         self.diag_count += 1
@@ -114,7 +121,7 @@ class Rig:
         return None if msg is None else [int(round(x)) for x in msg.position]
 
     def alive(self) -> bool:
-        return self.driver.alive() and self.hw.alive()
+        return self.driver.alive() and (self.hw is None or self.hw.alive())
 
 
 def _settled(rig: Rig, expected: list[int], timeout_s: float = 15.0) -> None:
@@ -168,6 +175,8 @@ def test_valid_insertion_runs_clean_too_fast_is_refused_lifecycle(ros_graph: Ros
     assert (hw["stage.lost"], hw["swim.executed"], hw["stage.position_steps"]) == ("0", "5", "300")
     assert rig.executed is not None and list(rig.executed.effort) == [0.0, 0.0]
     assert sum(sum(p.directions) for p in rig.pulses if p.motor == "stage") == 300
+    # The motion started after hardware_sim answered the driver's link probe (needle_driver.link).
+    assert rig.probes and int(rig.diag["driver"]["step_link_probes"]) >= 1, rig.diag["driver"]
     # Too fast (0.075 m/s against 0.02 m/s): refused, nothing sent, node alive.
     n = len(rig.pulses)
     mark = len(rig.events)
@@ -193,6 +202,28 @@ def test_valid_insertion_runs_clean_too_fast_is_refused_lifecycle(ros_graph: Ros
     _settled(rig, [200, 0])
     assert rig.diag["hardware_sim"]["violations.total"] == "0"
 
+
+
+def test_a_motion_from_rest_waits_for_hardware_sim_to_answer_the_link(ros_graph: RosGraph) -> None:
+    # Only the driver, and this test reading its chunks without answering: a reader that
+    # executes nothing. The subscriber count alone would let the driver stream into it.
+    rig = Rig(ros_graph, hardware=False)
+    mark = len(rig.events)
+    rig.publish(malformed.valid(dphi_rad=malformed.swim_angle(5)))
+    refused = rig.event("rejected", after=mark, timeout_s=20.0)
+    assert "no answer on /needle/step_link" in refused and "within 3 s" in refused, refused
+    assert rig.pulses == [] and len(rig.probes) >= 2 and rig.alive()
+    assert all(p.motor == "" and p.trajectory_id == 0 and not p.step_offsets for p in rig.probes)
+    # hardware_sim comes up: the next trajectory is accepted once it has answered, and runs clean.
+    rig.hw = ros_graph.spawn("needle_sim", "hardware_sim")
+    wait_for(lambda: "hardware_sim" in rig.diag, timeout_s=30.0, what="hardware_sim diagnostics")
+    mark = len(rig.events)
+    rig.publish(malformed.valid(dphi_rad=malformed.swim_angle(5)))
+    assert "300 stage and 5 swim steps" in rig.event("accepted", after=mark, timeout_s=20.0)
+    _settled(rig, [300, 5])
+    wait_for(lambda: rig.diag.get("hardware_sim", {}).get("stage.executed") == "300", timeout_s=5.0,
+             what="hardware diagnostics after the run")
+    assert rig.diag["hardware_sim"]["violations.total"] == "0", rig.diag["hardware_sim"]
 
 def test_time_scale_policy_slows_and_reports(ros_graph: RosGraph) -> None:
     rig = Rig(ros_graph, driver={"limit_policy": "time_scale"})

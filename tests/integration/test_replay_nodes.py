@@ -27,6 +27,8 @@ from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 from needle_cli.bag.compare import Tolerances, format_comparisons
 from needle_cli.bag.idle import wait_idle
 from needle_cli.bag.reading import read_decoded
+from needle_cli.link_peer import LinkPeer
+from needle_core.chunking import is_link_probe
 from needle_cli.bag.replay import NODE_SPECS, compare_replays, replay
 
 PROFILE = "prototype"
@@ -130,8 +132,10 @@ def graph_bag(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 
 def test_driver_replay_is_bit_for_bit(graph_bag: Path) -> None:
-    chunks = [m for _r, m in read_decoded(graph_bag, topics=["/needle/step_pulses"])]
-    assert chunks and chunks[-1].last and sum(len(c.step_offsets) for c in chunks) > 10
+    everything = [m for _r, m in read_decoded(graph_bag, topics=["/needle/step_pulses"])]
+    # The driver's link probes (answered by hardware_sim) are in the bag but are not compared.
+    chunks = [m for m in everything if not is_link_probe(m.motor, m.trajectory_id, len(m.step_offsets))]
+    assert len(everything) > len(chunks) and chunks and chunks[-1].last and sum(len(c.step_offsets) for c in chunks) > 10
     first = replay(graph_bag, spec=NODE_SPECS["driver"], rate=RATE)
     assert first.params["profile"] == PROFILE and first.params["backend"] == "sim"
     assert first.ok, format_comparisons(first.comparisons)
@@ -151,6 +155,7 @@ def record_wall_time_run(graph: RosGraph, bag: Path) -> None:
     graph.spawn("needle_driver", "driver", params={"profile": PROFILE, "backend": "sim"})
     _activate(graph, "driver")
     node = graph.node
+    LinkPeer(node)  # no hardware_sim: this test answers the driver's link probes in its place
     traj_pub = node.create_publisher(JointTrajectory, "/needle/joint_trajectory", RELIABLE)
     pulses = graph.collect(StepPulseTrain, "/needle/step_pulses", qos=RELIABLE)
     rec = start_recorder(graph, bag)

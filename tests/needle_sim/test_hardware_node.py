@@ -195,3 +195,23 @@ def test_a_stop_signal_while_ticking_exits_cleanly(ros_graph: RosGraph, sig: sig
         code = hw.proc.proc.wait(timeout=10.0)
         out = hw.proc.output()
         assert code == 0 and "terminate called" not in out, f"{sig.name}: exit {code}: {out[-1500:]}"
+
+
+def test_a_link_probe_is_answered_and_moves_nothing(ros_graph: RosGraph) -> None:
+    hw = Hw(ros_graph, {})
+    answers: list[Header] = []
+    ros_graph.node.create_subscription(Header, "/needle/step_link", answers.append, RELIABLE)
+    wait_for(lambda: ros_graph.node.count_publishers("/needle/step_link") > 0, timeout_s=10.0,
+             what="hardware_sim's /needle/step_link publisher")
+    # The driver's probe: no motor, no steps, trajectory id 0; its number in sequence. The
+    # answer carries the number back as frame_id and the probe's stamp.
+    probe = StepPulseTrain(motor="", trajectory_id=0, sequence=7)
+    probe.header.stamp = stamp(12.5)
+    # Answers are what prove the match, so the probe is repeated until one comes, as the driver does.
+    wait_for(lambda: answers or hw.pulses.publish(probe), timeout_s=10.0, what="an answer to the probe")
+    assert answers[0].frame_id == "7" and (answers[0].stamp.sec, answers[0].stamp.nanosec) == (12, 500_000_000)
+    # A chunk that commands steps after it: the probe was no chunk of its own (no sequence gap, no motor error).
+    hw.pulses.publish(chunk(start_s=now_s() + 0.2, offsets=[k * 1e-3 for k in range(20)]))
+    wait_for(lambda: hw.exec_steps() == (20, 0, 0), timeout_s=10.0, what="20 steps executed")
+    wait_for(lambda: hw.diag.get("stage.received") == "20", timeout_s=10.0, what="diagnostics after the chunk")
+    assert hw.diag["violations.total"] == "0", hw.diag

@@ -19,12 +19,15 @@ with a :class:`~needle_driver.errors.BackendError` that says what is missing.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Callable, Mapping, Protocol
+from typing import TYPE_CHECKING, Callable, Mapping, Protocol
 
 import numpy as np
 from numpy.typing import NDArray
 
 from needle_core.profiles import TimingRules
+
+if TYPE_CHECKING:
+    from ..link import StepLink
 
 __all__ = ["OutgoingChunk", "BackendOptions", "StepperBackend", "BACKENDS", "make_backend", "MOTORS"]
 
@@ -92,6 +95,9 @@ class BackendOptions:
         ``sim``: called with (at_s, trajectory_id) on abort.
     subscriber_count : callable or None
         ``sim``: how many subscribers the chunks reach; with none, chunks would be lost.
+    link : StepLink or None
+        ``sim``: the probe-and-answer check that hardware_sim receives the chunks
+        (``needle_driver.link``); None skips it.
     """
 
     rules: Mapping[str, TimingRules]
@@ -102,6 +108,7 @@ class BackendOptions:
     publish_chunk: Callable[[OutgoingChunk], None] | None = None
     publish_abort: Callable[[float, int], None] | None = None
     subscriber_count: Callable[[], int] | None = None
+    link: "StepLink | None" = None
     stop_reports: bool = False
     """``sim``: hardware_sim reports each abort (``/needle/step_abort_done``) and the node hands
     the reports to :meth:`DriverCore.confirm_stop`."""
@@ -125,7 +132,14 @@ class StepperBackend(Protocol):
         """Begin streaming; ``now_s`` anchors the output's time base."""
 
     def ready(self) -> str:
-        """'' if chunks sent now would reach the motors, else why not."""
+        """'' if chunks sent now would reach the motors, else why not (cheap: called on every trajectory)."""
+
+    def confirm_link(self) -> str:
+        """'' once the far end is known to receive what is sent, else why not.
+
+        Called before a trajectory from rest, outside the driver's lock; it may wait
+        (``sim``: for hardware_sim's answer to a link probe, see ``needle_driver.link``).
+        """
 
     def check(self, chunk: OutgoingChunk) -> None:
         """Raise BackendError if this backend cannot emit the chunk faithfully."""

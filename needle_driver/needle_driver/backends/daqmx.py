@@ -114,6 +114,9 @@ class DaqmxBackend:
     def ready(self) -> str:
         return "" if self._streaming else "backend 'daqmx': not streaming"
 
+    def confirm_link(self) -> str:
+        return ""  # the device is this process's own: nothing to confirm across a network
+
     def check(self, chunk: OutgoingChunk) -> None:
         s = self._streams.get(chunk.motor)
         if s is None:

@@ -103,6 +103,9 @@ class GpiodBackend:
     def ready(self) -> str:
         return "" if self._running else "backend 'gpiod': not streaming"
 
+    def confirm_link(self) -> str:
+        return ""  # the device is this process's own: nothing to confirm across a network
+
     def check(self, chunk: OutgoingChunk) -> None:
         gaps = np.diff(chunk.step_offsets_s)
         if gaps.size and float(gaps.min()) < GPIOD_MIN_STEP_SPACING_S:

@@ -41,6 +41,13 @@ class SimBackend:
             return "backend 'sim': nothing subscribes to /needle/step_pulses (is hardware_sim running?)"
         return ""
 
+    def confirm_link(self) -> str:
+        link = self._options.link
+        if not self.streaming or link is None:
+            return ""  # not streaming: ready() says so; no link wired in: the subscriber count alone
+        problem = link.confirm()
+        return f"backend 'sim': {problem}" if problem else ""
+
     def check(self, chunk: OutgoingChunk) -> None:
         return None
 

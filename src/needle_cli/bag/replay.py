@@ -278,7 +278,8 @@ def _drive(
             raise ReplayError(f"{spec.name} exited with status {proc.returncode} during replay:\n{tail}")
 
     types = {e.topic: e.msgtype for e in plan.events}
-    with ReplayFeeder(domain_id=domain, input_types=types, output_topics=spec.outputs) as feeder:
+    with ReplayFeeder(domain_id=domain, input_types=types, output_topics=spec.outputs,
+                      not_outputs=spec.not_outputs, answers_link=spec.answers_link) as feeder:
         # A lifecycle node may create its subscriptions in on_configure: activate first.
         if spec.lifecycle:
             feeder.activate(spec.name, timeout_s=timeout_s, check=check_alive)

@@ -7,10 +7,12 @@ import threading
 import time
 from typing import Any, Callable, Mapping, Sequence
 
+from ..link_peer import LinkPeer
 from ..rosclient import RigClient
 from .recorder_node import _import_type
 from .replay_plan import ReplayPlan
 from .rosqos import adapted_qos, replay_publisher_qos
+from .types import typestore
 
 __all__ = ["ReplayFeeder"]
 
@@ -37,10 +39,12 @@ class ReplayFeeder:
     ------
     Publishes every input topic of the plan (and ``/clock``) with reliable,
     transient-local QoS, which every subscription matches; subscribes raw to
-    each output topic with a QoS matched to the node's publishers.
+    each output topic with a QoS matched to the node's publishers. With
+    ``answers_link``, answers the node's link probes on ``/needle/step_link``.
     """
 
-    def __init__(self, *, domain_id: int, input_types: Mapping[str, str], output_topics: Sequence[str]) -> None:
+    def __init__(self, *, domain_id: int, input_types: Mapping[str, str], output_topics: Sequence[str],
+                 not_outputs: Mapping[str, Callable[[Any], bool]] | None = None, answers_link: bool = False) -> None:
         # The caller handles SIGINT itself (the replay stops the node under test first).
         self._client = RigClient("needle_replay", domain_id=domain_id, signal_handlers=False)
         self.node = self._client.node
@@ -50,6 +54,9 @@ class ReplayFeeder:
         self._lock = threading.Lock()
         self._got: dict[str, list[bytes]] = {t: [] for t in output_topics}
         self._types: dict[str, str] = {}
+        self._not_outputs = dict(not_outputs or {})
+        # The node's link probes are answered as hardware_sim answers them (needle_driver.link).
+        self.link_peer = LinkPeer(self.node) if answers_link else None
 
     def __enter__(self) -> "ReplayFeeder":
         return self
@@ -104,7 +111,11 @@ class ReplayFeeder:
               check=check)
 
     def _sink(self, topic: str) -> Callable[[bytes], None]:
+        test = self._not_outputs.get(topic)
+
         def on_output(data: bytes) -> None:
+            if test is not None and test(typestore().deserialize_cdr(bytes(data), self._types[topic])):
+                return  # not an answer to the inputs (see NodeSpec.not_outputs)
             with self._lock:
                 self._got[topic].append(bytes(data))
 

@@ -17,7 +17,9 @@ from __future__ import annotations
 
 import bisect
 from dataclasses import dataclass, field
-from typing import Iterable, Mapping, NamedTuple
+from typing import Any, Callable, Iterable, Mapping, NamedTuple
+
+from needle_core.chunking import is_link_probe
 
 from .compare import Tolerances
 from .reading import RawMessage
@@ -51,6 +53,14 @@ class NodeSpec:
         A topic that carries several independent streams is compared stream by
         stream, split by this field (the driver's chunks of the two motors
         interleave in an order that depends on timer phase, not on content).
+    not_outputs : mapping of topic to predicate
+        Messages on an output topic that are not answers to the inputs, by a test of
+        the decoded message: neither expected nor compared (the driver's link probes,
+        whose number depends on when the readers matched).
+    answers_link : bool
+        The replay answers the node's link probes on ``/needle/step_link``, as
+        hardware_sim does (``needle_driver.link``): without an answer the driver
+        starts no motion.
     """
 
     name: str
@@ -61,6 +71,12 @@ class NodeSpec:
     tolerances: Tolerances = field(default_factory=Tolerances)
     lifecycle: bool = False
     stream_keys: Mapping[str, str] = field(default_factory=dict)
+    not_outputs: Mapping[str, Callable[[Any], bool]] = field(default_factory=dict)
+    answers_link: bool = False
+
+
+def _link_probe(msg: Any) -> bool:
+    return is_link_probe(str(msg.motor), int(msg.trajectory_id), len(msg.step_offsets))
 
 
 NODE_SPECS: Mapping[str, NodeSpec] = {
@@ -74,6 +90,8 @@ NODE_SPECS: Mapping[str, NodeSpec] = {
         tolerances=Tolerances(abs_tol=0.0, rel_tol=0.0, stamp_tol_s=0.0, exact_topics=frozenset({"/needle/step_pulses"})),
         lifecycle=True,
         stream_keys={"/needle/step_pulses": "motor"},
+        not_outputs={"/needle/step_pulses": _link_probe},
+        answers_link=True,
     ),
     # The tissue model is deterministic for a given seed; 1e-9 m / N absolute
     # covers a different summation order, nothing physical.
@@ -147,6 +165,11 @@ def synthesize_clock(events: list[RawMessage], *, end_ns: int, clock_hz: float) 
     return out
 
 
+def _exempt(m: RawMessage, spec: NodeSpec) -> bool:
+    test = spec.not_outputs.get(m.topic)
+    return test is not None and bool(test(typestore().deserialize_cdr(m.data, m.msgtype)))
+
+
 def plan_replay(messages: Iterable[RawMessage], *, spec: NodeSpec, clock_hz: float = 100.0) -> ReplayPlan:
     """Split a bag's messages (in log-time order) into a replay plan for ``spec``.
 
@@ -161,7 +184,7 @@ def plan_replay(messages: Iterable[RawMessage], *, spec: NodeSpec, clock_hz: flo
         end_ns = max(end_ns, m.timestamp_ns)
         if m.topic in inputs:
             events.append(m)
-        elif m.topic in spec.outputs:
+        elif m.topic in spec.outputs and not _exempt(m, spec):
             outs.append(m)
     if events and not any(e.topic == CLOCK_TOPIC for e in events):
         events = synthesize_clock(events, end_ns=end_ns, clock_hz=clock_hz)

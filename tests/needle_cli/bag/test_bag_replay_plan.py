@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import numpy as np
+
 from needle_cli.bag.reading import RawMessage
 from needle_cli.bag.replay_plan import CLOCK_TOPIC, NODE_SPECS, NodeSpec, clock_message, plan_replay
 from needle_cli.bag.types import typestore
@@ -71,3 +73,25 @@ def test_parameters_are_written_so_that_rcl_reads_their_types_back() -> None:
     back = {k: yaml.safe_load(v) for k, v in pairs.items()}
     assert back == {**params, "use_sim_time": True}
     assert argv[argv.index("-r") + 1] == "__node:=driver"
+
+
+def test_the_drivers_link_probes_are_not_expected_outputs() -> None:
+    # A probe (no motor, no steps, trajectory id 0) is the driver asking hardware_sim for an
+    # answer: how many there are depends on when the readers matched, not on the inputs.
+    store = typestore()
+    T = store.types["needle_interfaces/msg/StepPulseTrain"]
+    Header, Time = store.types["std_msgs/msg/Header"], store.types["builtin_interfaces/msg/Time"]
+    def pulses(t: int, *, motor: str, tid: int, n: int) -> RawMessage:
+        msg = T(header=Header(stamp=Time(sec=0, nanosec=t), frame_id=""), motor=motor, trajectory_id=tid, sequence=0,
+                last=False, start_time=Time(sec=0, nanosec=0), step_offsets=np.arange(n, dtype=np.float64) * 1e-3,
+                directions=np.ones(n, dtype=np.int8), position_before=0, position_after=n, pulse_width=2e-5,
+                min_pulse_width=2e-5, min_step_spacing=2e-5, dir_setup=2e-5, dir_hold=2e-5)
+        return RawMessage("/needle/step_pulses", "needle_interfaces/msg/StepPulseTrain", t,
+                          bytes(store.serialize_cdr(msg, "needle_interfaces/msg/StepPulseTrain")))
+
+    spec = NODE_SPECS["driver"]
+    msgs = [m("/needle/joint_trajectory", 10), pulses(20, motor="", tid=0, n=0), pulses(21, motor="", tid=0, n=0),
+            pulses(30, motor="stage", tid=1, n=3), pulses(31, motor="stage", tid=1, n=0)]
+    plan = plan_replay(msgs, spec=spec)
+    assert [o.timestamp_ns for o in plan.expected["/needle/step_pulses"]] == [30, 31] and plan.n_expected == 2
+    assert spec.answers_link
