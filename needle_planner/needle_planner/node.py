@@ -262,7 +262,7 @@ class PlannerNode(Node):
         self.create_service(PlanInsertion, "/needle/plan", self._on_plan, callback_group=reentrant)
         self._action = ActionServer(
             self, Insert, "/needle/insert", self._execute, callback_group=reentrant,
-            goal_callback=lambda _goal: GoalResponse.ACCEPT, cancel_callback=lambda _h: CancelResponse.ACCEPT,
+            goal_callback=self._on_goal, cancel_callback=lambda _h: CancelResponse.ACCEPT,
         )
         # The ROS clock checked against the host's steady clock: a jump back aborts the goal,
         # a stall is reported (see needle_core.clock_watch).
@@ -506,6 +506,15 @@ class PlannerNode(Node):
     def _on_matched(self, info: Any) -> None:
         if info.current_count_change > 0:
             self._matched_at_s = time.monotonic()
+
+    def _on_goal(self, goal: Insert.Goal) -> GoalResponse:
+        # Every goal is accepted here and judged in _run, which can say why it is refused. The
+        # line says the request arrived: a goal whose acceptance never reached its client
+        # (seen once in 50 soak insertions) is then told apart from one that never came.
+        t = goal.target
+        self.get_logger().info(f"insert goal received: target ({t.x:.4g}, {t.y:.4g}) m, duration {goal.duration:g} s, "
+                               f"closed_loop {bool(goal.closed_loop)}")
+        return GoalResponse.ACCEPT
 
     def _execute(self, goal_handle: Any) -> Insert.Result:
         try:

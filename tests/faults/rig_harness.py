@@ -464,8 +464,16 @@ class Rig:
         run = GoalRun(target_xy_m=target_xy_m, t_sent=time.time())
         goal = Insert.Goal(target=Point(x=float(target_xy_m[0]), y=float(target_xy_m[1]), z=0.0),
                            duration=float(duration_s), closed_loop=bool(closed_loop))
+        received = self.log("planner").count("insert goal received")
         send = ac.send_goal_async(goal, feedback_callback=lambda fb: run.feedback.append((time.time(), fb.feedback)))
-        wait_for(send.done, timeout_s=accept_timeout_s, what="goal acceptance")
+        try:
+            wait_for(send.done, timeout_s=accept_timeout_s, what="goal acceptance")
+        except TimeoutError as exc:
+            # Say which side lost it: the planner logs every goal request it receives.
+            arrived = self.log("planner").count("insert goal received") > received
+            raise TimeoutError(f"{exc}; the planner {'logged' if arrived else 'did not log'} the request "
+                               f"({'the acceptance was lost on the way back' if arrived else 'the request was lost'}); "
+                               f"action server ready: {ac.server_is_ready()}") from exc
         run.handle = send.result()
         run.accepted = bool(run.handle.accepted)
         if run.accepted:
