@@ -1,7 +1,8 @@
 """Executor benchmark: CPU of one 500 Hz subscriber, rclpy's Python executor vs its C++ one.
 
-The rig's 500 Hz topics (hardware_sim's ticks, tissue_sim, the planner's inputs) are
-spun by ``rclpy.experimental.EventsExecutor``; this measures why, in one run:
+The rig's 500 Hz topics (hardware_sim's ticks, tissue_sim, the planner's inputs) cost
+most of the CPU the graph uses. ``rclpy.experimental.EventsExecutor`` was tried on them
+and withdrawn (the README says why); this measures what it would save, in one run:
 
 baseline
     A subscriber process on rclpy's ``SingleThreadedExecutor`` receiving a 500 Hz

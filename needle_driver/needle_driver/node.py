@@ -25,6 +25,7 @@ from std_msgs.msg import Header, String
 from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory
 
+from needle_core.heap import freeze_startup_heap
 from needle_core.actuation import JointTrajectoryData
 from needle_core.clock_watch import ClockWatch
 from needle_core.errors import NeedleError
@@ -669,6 +670,7 @@ def main(args: list[str] | None = None) -> None:
         # Hand the interpreter between threads every 0.5 ms (Python's default is 5 ms): the
         # e-stop thread then waits at most that long behind a busy trajectory callback.
         sys.setswitchinterval(5e-4)
+        freeze_startup_heap()  # full collector passes then skip start-up's objects (needle_core.heap)
         safety = SingleThreadedExecutor()
         safety.add_node(node.safety)
         threading.Thread(target=_spin_safety, args=(safety,), name="driver_safety", daemon=True).start()

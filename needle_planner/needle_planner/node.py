@@ -18,6 +18,7 @@ import numpy as np
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import Point, PoseStamped
+from needle_core.heap import freeze_startup_heap
 from needle_core.clock_watch import ClockWatch
 from needle_core.errors import NeedleError
 from needle_core.lifeline import Lifeline, lifeline_name
@@ -738,6 +739,7 @@ def main(args: list[str] | None = None) -> None:
         print(f"planner: bad configuration: {exc}", flush=True)
         rclpy.try_shutdown()
         raise SystemExit(2) from None
+    freeze_startup_heap()  # full collector passes then skip start-up's objects (needle_core.heap)
     # The action's execute callback runs a whole insertion, so the node needs threads; its
     # measurements are spun apart, on one thread (see PlannerNode.__init__).
     executor = MultiThreadedExecutor(num_threads=3)

@@ -19,6 +19,7 @@ from sensor_msgs.msg import JointState
 from builtin_interfaces.msg import Time
 from std_msgs.msg import Header
 
+from needle_core.heap import freeze_startup_heap
 from needle_core.chunking import is_link_probe
 from needle_core.errors import NeedleError
 from needle_core.motor_sim import HardwareModel
@@ -236,6 +237,7 @@ def main(args: list[str] | None = None) -> None:
     node = None
     try:
         node = HardwareSimNode()
+        freeze_startup_heap()  # full collector passes then skip start-up's objects (needle_core.heap)
         rclpy.spin(node)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass

@@ -21,6 +21,7 @@ from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
+from needle_core.heap import freeze_startup_heap
 from needle_core.errors import ConfigError, InputError, NeedleError
 from needle_core.tissue.runner import PARAMETER_RANGES, TissueNodeConfig, TissueRunner
 from needle_interfaces.msg import StageLoad, TissueState
@@ -180,6 +181,7 @@ def main(args: list[str] | None = None) -> None:
     code = 0
     try:
         node = TissueSimNode()
+        freeze_startup_heap()  # full collector passes then skip start-up's objects (needle_core.heap)
         rclpy.spin(node)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
