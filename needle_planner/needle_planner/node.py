@@ -61,6 +61,9 @@ FINISH_WAIT_S = 1.0
 DRIVER_ACCEPTED_MARK = "accepted trajectory"
 DRIVER_REJECTED_MARK = "rejected"
 DRIVER_DONE_MARK = "complete; holding position"
+# A goal's motion ended early because the driver refused a correction and ran the trajectory before it
+# to its end: the goal re-plans from rest, as after a watchdog stop.
+REFUSED_STOP_MARK = "the driver ran its trajectory to the end after refusing a correction: "
 RESUME_STRETCH = (1.0, 1.25, 1.6, 2.0, 3.0)  # the re-plan's duration: the time left, stretched until it plans
 
 # name: (default, description, (low, high) or choices)
@@ -236,6 +239,7 @@ class PlannerNode(Node):
         # counted, and whether the newest of its accept / complete / stop events was an accept.
         self._driver_answers = 0
         self._answers_at_publish = 0
+        self._refused: str | None = None  # the driver's newest answer, when it was a refusal
         self._driver_moving = False
         self.inputs.create_subscription(String, topic("/needle/driver_events"), self._on_driver_event,
                                         QoSProfile(depth=50, reliability=QoSReliabilityPolicy.RELIABLE))
@@ -348,8 +352,10 @@ class PlannerNode(Node):
         if text.startswith(DRIVER_ACCEPTED_MARK):
             self._driver_answers += 1
             self._driver_moving = True
+            self._refused = None
         elif text.startswith(DRIVER_REJECTED_MARK):
             self._driver_answers += 1
+            self._refused = text
         if DRIVER_DONE_MARK in text or DRIVER_STOP_MARK in text:
             self._driver_moving = False
         if text.startswith(STOP_SETTLED_MARK):
@@ -357,6 +363,10 @@ class PlannerNode(Node):
         elif DRIVER_STOP_MARK in text and self._goal_run is not None:
             self._driver_stop = text
             self._settled_before_stop = self._stops_settled
+        elif DRIVER_DONE_MARK in text and self._refused is not None and self._goal_run is not None:
+            # The driver ran an older trajectory to its end because it refused the correction
+            # after it: the plan this node corrects from is not what ran. Re-plan from rest.
+            self._driver_stop = f"{REFUSED_STOP_MARK}{self._refused}"
 
     def driver_at_rest(self) -> bool:
         """The driver answered the last trajectory this node sent and has run it to its end."""
@@ -564,7 +574,7 @@ class PlannerNode(Node):
                                    duration_s=goal.duration, strategy="", config=cfg)
         epoch = self._now_ns()
         period = 1.0 / v["control_rate_hz"]
-        self._clock_fault = self._driver_stop = None
+        self._clock_fault = self._driver_stop = self._refused = None
         run = _GoalRun(self, goal_handle, ctrl, epoch, self._start_observation(epoch, planner))
         self._goal_run = run
         out = run.out
@@ -630,8 +640,12 @@ class _GoalRun:
         node._publish(self.out, epoch_ns)
         node._feedback(goal_handle, self.out)
 
-    def _watchdog_stop(self, obs: Observation, event: str) -> StepOutput:
-        """The driver's watchdog lost this (living) node and stopped the motion: hold, then re-plan from rest."""
+    def _watchdog_stop(self, obs: Observation, event: str, *, settles: bool = True) -> StepOutput:
+        """The motion stopped under this (living) node: hold, then re-plan from rest.
+
+        The driver's watchdog lost this node and aborted (``settles``: its "stop settled"
+        event follows), or it ran an older trajectory to its end after refusing a correction.
+        """
         limit = int(self.node._values["max_watchdog_resumes"])
         if len(self.resumes) >= limit:
             return self.ctrl.abort(obs, f"the driver stopped the motion: {event} (max_watchdog_resumes {limit} "
@@ -639,7 +653,8 @@ class _GoalRun:
         self.resumes.append(event)
         self._stopped_at_s = obs.t_s
         self._resume_at_s = obs.t_s + RESUME_WAIT_S
-        self._settled_base = self.node._settled_before_stop
+        # A trajectory run to its end leaves no stop to settle: only RESUME_WAIT_S is waited.
+        self._settled_base = self.node._settled_before_stop if settles else -1
         self.node.get_logger().warning(f"insert goal: {event}; re-planning from rest in {RESUME_WAIT_S:g} s "
                                        f"({len(self.resumes)} of max_watchdog_resumes {limit})")
         return self._waiting()
@@ -682,7 +697,8 @@ class _GoalRun:
         """The outcome's message says how often the goal re-planned after a watchdog stop."""
         if out.outcome is None or not self.resumes:
             return out
-        note = f" (re-planned from rest after {len(self.resumes)} watchdog stop(s); first: {self.resumes[0]})"
+        kind = "watchdog stop(s)" if all(e.startswith(WATCHDOG_MARK) for e in self.resumes) else "stop(s)"
+        note = f" (re-planned from rest after {len(self.resumes)} {kind}; first: {self.resumes[0]})"
         return out._replace(outcome=out.outcome._replace(message=out.outcome.message + note))
 
     def advance(self, *, feedback: bool, only_if_due: bool = False) -> StepOutput:
@@ -705,8 +721,8 @@ class _GoalRun:
                 out = ctrl.abort(obs, "e-stop latched during the insertion (diagnostics 'driver' estop_latched)")
             elif node._driver_stop is not None:
                 event, node._driver_stop = node._driver_stop, None
-                if event.startswith(WATCHDOG_MARK):
-                    out = self._watchdog_stop(obs, event)
+                if event.startswith(WATCHDOG_MARK) or event.startswith(REFUSED_STOP_MARK):
+                    out = self._watchdog_stop(obs, event, settles=event.startswith(WATCHDOG_MARK))
                 else:
                     out = ctrl.abort(obs, f"the driver stopped the motion: {event}")
             elif self._resume_at_s is not None:

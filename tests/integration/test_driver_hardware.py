@@ -225,6 +225,35 @@ def test_a_motion_from_rest_waits_for_hardware_sim_to_answer_the_link(ros_graph:
              what="hardware diagnostics after the run")
     assert rig.diag["hardware_sim"]["violations.total"] == "0", rig.diag["hardware_sim"]
 
+
+def test_a_restarted_hardware_sim_is_asked_again_before_the_next_motion(ros_graph: RosGraph) -> None:
+    rig = Rig(ros_graph)
+    swim5 = malformed.swim_angle(5)
+    rig.publish(malformed.valid(dphi_rad=swim5))
+    rig.event("accepted trajectory 1")
+    _settled(rig, [300, 5])
+    rig.publish(malformed.valid(x0_m=0.003, depth_m=-0.003, phi0_rad=swim5, dphi_rad=-swim5))
+    rig.event("accepted trajectory 2")
+    _settled(rig, [0, 0])  # home: a new hardware_sim starts there
+    asked = len(rig.probes)
+    # hardware_sim replaced by a new process: the same number of readers once it is up, but a
+    # reader that must match the driver's writer afresh.
+    assert rig.hw is not None
+    rig.hw.stop()
+    rig.diag.pop("hardware_sim", None)
+    rig.hw = ros_graph.spawn("needle_sim", "hardware_sim")
+    wait_for(lambda: "hardware_sim" in rig.diag, timeout_s=30.0, what="the new hardware_sim's diagnostics")
+    wait_for(lambda: int(rig.diag.get("driver", {}).get("step_pulse_subscribers", "0")) >= 2, timeout_s=20.0,
+             what="the driver's step-pulse publisher matched to the new hardware_sim")
+    mark = len(rig.events)
+    rig.publish(malformed.valid(dphi_rad=swim5))
+    assert "300 stage and 5 swim steps" in rig.event("accepted", after=mark, timeout_s=20.0)
+    assert len(rig.probes) > asked  # the driver asked the new reader before it streamed
+    _settled(rig, [300, 5])
+    wait_for(lambda: rig.diag.get("hardware_sim", {}).get("stage.executed") == "300", timeout_s=5.0,
+             what="the new hardware_sim's diagnostics after the run")
+    assert rig.diag["hardware_sim"]["violations.total"] == "0", rig.diag["hardware_sim"]
+
 def test_time_scale_policy_slows_and_reports(ros_graph: RosGraph) -> None:
     rig = Rig(ros_graph, driver={"limit_policy": "time_scale"})
     # 20 mm in 0.5 s: min-jerk peaks at 1.875 * 0.02 / 0.5 = 0.075 m/s against 0.02 m/s (factor 3.75),

@@ -234,3 +234,41 @@ def test_a_watchdog_stop_with_the_planner_alive_replans_from_rest(ros_graph: Ros
     assert not res.success, res.message
     assert "the driver stopped the motion: watchdog:" in res.message and "max_watchdog_resumes 1 reached" in res.message
     assert all(p.alive() for p in procs)
+
+
+def test_a_refused_correction_then_the_end_of_the_motion_replans_from_rest(ros_graph: RosGraph) -> None:
+    # Soak insertion #42 (this round): the driver refused two corrections and ran the trajectory
+    # before them to its end; the planner went on sending corrections as splices of a motion that
+    # had ended, all refused ("must start at rest"), and the goal ended 0.6 mm off. The driver's
+    # two events, as it sends them:
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+    from std_msgs.msg import String
+
+    procs, client, states, tips, trajs = _graph(ros_graph)
+    pub = ros_graph.node.create_publisher(String, "/needle/driver_events", QoSProfile(
+        depth=10, reliability=ReliabilityPolicy.RELIABLE))
+    wait_for(lambda: pub.get_subscription_count() > 0, timeout_s=10.0, what="the planner's driver_events subscription")
+    refusal = ("rejected (splice at t = 1.000 s): t_s[35]: 0.000339 s after point 34, shorter than the minimum "
+               "interval 0.001 s")
+    g = Goal(client, _goal(0.22, 0.0005, 2.0, True))
+    wait_for(lambda: any(fb.progress > 0.2 for _, fb in g.feedback), timeout_s=10.0, what="progress")
+    n = len(trajs)
+    pub.publish(String(data=refusal))
+    pub.publish(String(data="trajectory 7 complete; holding position"))
+    wait_for(lambda: any(max(abs(v) for v in m.points[0].velocities) == 0.0 for m in trajs[n:]), timeout_s=5.0,
+             what="a trajectory from rest after the motion ended")
+    res = g.result()
+    assert res.success, res.message
+    assert "re-planned from rest after 1 stop(s)" in res.message and "refusing a correction" in res.message
+    assert "0.000339 s after point 34" in res.message
+    assert dist((res.final_tip.x, res.final_tip.y), (0.22, 0.0005)) < TOL
+    # A refusal, then an acceptance of the next correction, then the end of a motion: the driver
+    # runs the newest plan, and nothing is re-planned.
+    g = Goal(client, _goal(0.205, 0.0, 1.5, True))
+    wait_for(lambda: any(fb.progress > 0.2 for _, fb in g.feedback), timeout_s=10.0, what="progress")
+    for text in (refusal, "accepted trajectory 9: spliced at t = 1.200 s (10 stage and 0 swim steps)",
+                 "trajectory 8 complete; holding position"):
+        pub.publish(String(data=text))
+    res = g.result()
+    assert res.success and "re-planned" not in res.message, res.message
+    assert all(p.alive() for p in procs)

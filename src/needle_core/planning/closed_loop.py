@@ -45,6 +45,7 @@ from numpy.typing import NDArray
 from ..errors import InputError, NeedleError, UnreachableError
 from ..trajectory import HermiteTrajectory, Trajectory, splice
 from .plan import Planner, violation_text
+from ..actuation_validate import TrajectoryBounds
 from .splicing import blend, shift, stop_trajectory
 from .strategies import PlannedTrajectory, joint_hermite
 
@@ -63,6 +64,9 @@ __all__ = [
 ]
 
 F64 = NDArray[np.float64]
+
+MIN_KNOT_GAP_S = TrajectoryBounds().min_interval_s
+"""No two points of a correction closer than this (s): the driver refuses them (its minimum interval)."""
 
 
 class Phase(str, Enum):
@@ -288,7 +292,7 @@ class InsertionController:
         te = max(self._end_s, ts + self.config.min_correction_s, ts + rest_s)
         delta = goal - np.asarray(self._act.sample(max(te, self._act.tf_s)).q)
         for _ in range(8):
-            new = blend(self._act, t_splice_s=ts, t_end_s=te, delta=delta)
+            new = blend(self._act, t_splice_s=ts, t_end_s=te, delta=delta, min_gap_s=MIN_KNOT_GAP_S)
             joints = joint_hermite(self.planner.actuation, new, t0_s=ts, tf_s=new.tf_s)
             viol = self.planner.violations(joints, new)
             if not viol:

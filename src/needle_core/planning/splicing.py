@@ -29,15 +29,30 @@ def _ease(u: F64) -> tuple[F64, F64]:
     return u * u * (3.0 - 2.0 * u), 6.0 * u * (1.0 - u)
 
 
-def blend(old: Trajectory, *, t_splice_s: float, t_end_s: float, delta: F64) -> HermiteTrajectory:
+def blend(old: Trajectory, *, t_splice_s: float, t_end_s: float, delta: F64, min_gap_s: float = 0.0) -> HermiteTrajectory:
     """``old(t) + delta * sigma((t - ts) / (te - ts))`` from ``t_splice_s`` on, exact at its knots.
 
     The knots are the splice time, every breakpoint of ``old`` after it and the
     blend's end, so each Hermite segment is exactly the (cubic) sum.
+
+    No two knots are closer than ``min_gap_s`` (the driver refuses a trajectory
+    whose points are closer than its minimum interval, 1 ms): a breakpoint of
+    ``old`` that close to another knot is left out, and a blend that would end
+    that close before ``old`` does ends with it. A segment across a dropped
+    breakpoint is then the Hermite cubic through the sum's exact values and
+    slopes at its ends, which departs from the sum only by ``old``'s change of
+    third derivative there over at most ``min_gap_s``.
     """
     b, _ = old.segment_coefficients()
     end = max(t_end_s, old.tf_s)
-    knots = np.unique(np.concatenate(([t_splice_s, t_end_s, end], b[(b > t_splice_s) & (b < end)])))
+    if 0.0 < end - t_end_s < min_gap_s:
+        t_end_s = end  # finish the blend with old: no sliver of a segment after it
+    fixed = np.unique(np.array([t_splice_s, t_end_s, end], dtype=np.float64))
+    kept: list[float] = []
+    for x in b[(b > t_splice_s) & (b < end)]:
+        if float(np.min(np.abs(fixed - x))) >= min_gap_s and (not kept or x - kept[-1] >= min_gap_s):
+            kept.append(float(x))
+    knots = np.unique(np.concatenate((fixed, np.array(kept, dtype=np.float64))))
     s = old.sample(knots)
     u = np.clip((knots - t_splice_s) / (t_end_s - t_splice_s), 0.0, 1.0)
     sig, dsig = _ease(u)

@@ -121,6 +121,29 @@ def test_blend_is_old_plus_smoothstep_delta() -> None:
     np.testing.assert_allclose(b.knot_qd[0], old.sample(0.7).qd, atol=1e-15)
 
 
+def test_a_blend_leaves_no_interval_shorter_than_the_drivers_minimum() -> None:
+    # Soak insertion #42 (this round): a correction spliced 0.34 ms from a knot of the running
+    # plan had two points 0.34 ms apart, and the driver refused it (minimum interval 1 ms).
+    from needle_core.trajectory import HermiteTrajectory
+
+    rr = rest_to_rest(q0=[0.0, 0.0], qf=[0.02, 0.5], tf_s=2.0)
+    t_old = np.array([0.0, 0.5, 1.0, 1.5, 2.0])
+    old = HermiteTrajectory(t_old, rr.sample(t_old).q, rr.sample(t_old).qd)
+    delta = np.array([0.001, -0.05])
+    ts, te = 1.0 - 4e-4, 2.0 - 5e-4  # 0.4 ms before a breakpoint; ending 0.5 ms before the plan does
+    assert np.min(np.diff(blend(old, t_splice_s=ts, t_end_s=te, delta=delta).knot_t_s)) < 1e-3  # the old cut
+    b = blend(old, t_splice_s=ts, t_end_s=te, delta=delta, min_gap_s=1e-3)
+    assert np.min(np.diff(b.knot_t_s)) >= 1e-3 and b.knot_t_s[0] == ts and b.knot_t_s[-1] == 2.0
+    # The blend ends with the plan (te moved to 2.0): at the knots exactly old + smoothstep * delta,
+    # between them within a nanometre / nanoradian (the dropped breakpoint at 1.0 s).
+    u = np.clip((b.knot_t_s - ts) / (2.0 - ts), 0.0, 1.0)
+    want = old.sample(b.knot_t_s).q + (u * u * (3 - 2 * u))[:, None] * delta
+    np.testing.assert_allclose(b.knot_q, want, atol=1e-15)
+    t = np.linspace(ts, 2.0, 2001)
+    u = np.clip((t - ts) / (2.0 - ts), 0.0, 1.0)
+    np.testing.assert_allclose(b.sample(t).q, old.sample(t).q + (u * u * (3 - 2 * u))[:, None] * delta, atol=1e-9)
+
+
 @pytest.mark.parametrize("t_stop", [0.5, 2.0, 3.2, 3.7])
 def test_stop_near_the_stroke_end_stays_within_limits(t_stop: float) -> None:
     from needle_core.planning.strategies import joint_hermite
