@@ -95,3 +95,45 @@ def pytest_runtest_makereport(item: pytest.Item, call: pytest.CallInfo[None]) ->
         report.sections.append(("kept logs", f"the node logs (*.log under {tmp}) are copied to {dest} after teardown"))
     if report.when == "teardown" and _KEEP_INTO in item.stash and isinstance(tmp, Path):
         keep_logs(tmp, item.stash[_KEEP_INTO])
+
+
+HANG_MARGIN_S = float(os.environ.get("NEEDLE_HANG_MARGIN_S", "60"))
+
+
+def _timeout_s(item: pytest.Item) -> float:
+    mark = item.get_closest_marker("timeout")
+    if mark is not None and mark.args:
+        return float(mark.args[0])
+    return float(item.config.getini("timeout") or 300)
+
+
+@pytest.hookimpl(hookwrapper=True)
+def pytest_runtest_protocol(item: pytest.Item, nextitem: pytest.Item | None) -> Iterator[None]:
+    """A backstop for a run that hangs with the GIL held.
+
+    Fast DDS 3.2 can deadlock inside a writer's destruction while rclpy holds the GIL
+    (eProsima/Fast-DDS#6502): no Python thread runs again, pytest-timeout's thread
+    included, and the run would hang for good (it did once in ``make soak``).
+    faulthandler's watchdog is a C thread: HANG_MARGIN_S after the test's own timeout
+    (setup, call and teardown together) it writes every thread's stack to
+    out/test-logs/hang-<time>-<test>.txt and ends the run with an error.
+    """
+    import faulthandler
+
+    dest = kept_logs_dir(item.nodeid, into=KEPT_LOGS / "hangs")
+    dest.parent.mkdir(parents=True, exist_ok=True)
+    with open(dest.with_suffix(".txt"), "w") as stacks:
+        stacks.write(f"{item.nodeid}: still running {_timeout_s(item) + HANG_MARGIN_S:g} s after it started\n")
+        stacks.flush()
+        faulthandler.dump_traceback_later(_timeout_s(item) + HANG_MARGIN_S, exit=True, file=stacks)
+        try:
+            yield
+        finally:
+            faulthandler.cancel_dump_traceback_later()
+    if not _hung(dest.with_suffix(".txt")):
+        dest.with_suffix(".txt").unlink()
+
+
+def _hung(path: Path) -> bool:
+    """Whether faulthandler wrote stacks into ``path`` (more than its first line)."""
+    return len(path.read_text(errors="replace").splitlines()) > 1

@@ -375,5 +375,7 @@ class Launcher:
                 pass
             n.proc.wait()
         if self._own_client and self._client is not None:
-            self._client.close()
+            # The nodes' participants are leaving the graph: let them go before this client's
+            # writers are destroyed (a Fast DDS deadlock otherwise, see RigClient.close).
+            self._client.close(wait_gone=[n.spec.name for n in self.nodes])
             self._client = None

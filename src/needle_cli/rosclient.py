@@ -12,7 +12,7 @@ import os
 import threading
 import time
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any, Callable, Iterable
 
 __all__ = ["RigClient", "TOPIC_TYPES", "wait_until", "GraphError"]
 
@@ -93,8 +93,24 @@ class RigClient:
             if self.context.ok():
                 raise
 
-    def close(self) -> None:
+    def close(self, *, wait_gone: Iterable[str] = (), wait_s: float = 4.0) -> None:
+        """Stop spinning and release the node.
+
+        ``wait_gone``: names (or prefixes) of nodes that have just been stopped. Their
+        participants' removal is waited out (at most ``wait_s``) before this node's
+        writers are destroyed: Fast DDS 3.2 can deadlock when a writer is destroyed while
+        a remote participant is being removed (eProsima/Fast-DDS#6502), and rclpy holds
+        the GIL there, so the whole process hangs (seen once in ``make soak``, as a test's graph was stopped).
+        """
         self._executor.shutdown(timeout_sec=1.0)
+        self._thread.join(timeout=2.0)
+        prefixes = tuple(wait_gone)
+        if prefixes:
+            gate = threading.Event()
+            deadline = time.monotonic() + wait_s
+            while time.monotonic() < deadline and any(
+                    n.startswith(prefixes) for n in self.node.get_node_names()):
+                gate.wait(0.05)
         self.node.destroy_node()
         if self.context.ok():
             self.context.shutdown()
