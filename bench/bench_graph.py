@@ -280,8 +280,8 @@ def run() -> dict[str, Any]:
         why.append(f"asked for 200 Hz (replan_period_s 0.005), the graph sustained {rate:.1f} Hz: the four nodes "
                    f"use {cpu:.2f} of the 2 cores, much of it rclpy's Python executor waking for the 500 Hz "
                    f"simulator topics (bench_executor: its C++ events executor costs less, but is not used; "
-                   f"see the README); a correction itself costs the planner ~1 ms (bench_planner) and the "
-                   f"driver ~2.4 ms (bench_splice)")
+                   f"see the README); what one correction costs each is in the planner.correction and "
+                   f"splice rows (bench_planner, bench_splice)")
     if not loop["e2e_p99_ms"] < 10.0:
         why.append(f"e2e p99 {loop['e2e_p99_ms']:.2f} ms >= 10 ms")
     figures["reach"] = {"closed_loop_200hz_p99_10ms": met, "why_not": "; ".join(why)}
