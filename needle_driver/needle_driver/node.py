@@ -25,10 +25,10 @@ from std_msgs.msg import Header, String
 from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory
 
-from needle_core.heap import freeze_startup_heap
 from needle_core.actuation import JointTrajectoryData
 from needle_core.clock_watch import ClockWatch
 from needle_core.errors import NeedleError
+from needle_core.heap import freeze_startup_heap
 from needle_core.lifeline import LifelineWatch, lifeline_name, sender_process_key
 from needle_core.profiles import load_profile
 from needle_interfaces.msg import StepPulseTrain
@@ -488,7 +488,7 @@ class DriverNode(LifecycleNode):
     def _on_link_answer(self, msg: Header, link: StepLink | None) -> None:
         probe = link_answer_from_msg(msg)
         if link is None or probe is None:
-            self.get_logger().warning(f"{LINK_TOPIC}: frame_id {msg.frame_id!r} ignored (expected a probe number)",
+            self.get_logger().warning(f"{LINK_TOPIC}: frame_id {msg.frame_id!r} ignored (expected a probe number: 1-10 digits)",
                                       throttle_duration_sec=5.0)
             return
         link.on_answer(probe)

@@ -18,9 +18,9 @@ import numpy as np
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import Point, PoseStamped
-from needle_core.heap import freeze_startup_heap
 from needle_core.clock_watch import ClockWatch
 from needle_core.errors import NeedleError
+from needle_core.heap import freeze_startup_heap
 from needle_core.lifeline import Lifeline, lifeline_name
 from needle_core.planning import Planner, PlannerConfig, STRATEGIES
 from needle_core.planning.closed_loop import ControllerConfig, InsertionController, Observation, StepOutput
@@ -640,11 +640,11 @@ class _GoalRun:
         node._publish(self.out, epoch_ns)
         node._feedback(goal_handle, self.out)
 
-    def _watchdog_stop(self, obs: Observation, event: str, *, settles: bool = True) -> StepOutput:
+    def _watchdog_stop(self, obs: Observation, event: str) -> StepOutput:
         """The motion stopped under this (living) node: hold, then re-plan from rest.
 
-        The driver's watchdog lost this node and aborted (``settles``: its "stop settled"
-        event follows), or it ran an older trajectory to its end after refusing a correction.
+        The driver's watchdog lost this node and aborted (its "stop settled" event follows),
+        or it ran an older trajectory to its end after refusing a correction (nothing to settle).
         """
         limit = int(self.node._values["max_watchdog_resumes"])
         if len(self.resumes) >= limit:
@@ -654,7 +654,7 @@ class _GoalRun:
         self._stopped_at_s = obs.t_s
         self._resume_at_s = obs.t_s + RESUME_WAIT_S
         # A trajectory run to its end leaves no stop to settle: only RESUME_WAIT_S is waited.
-        self._settled_base = self.node._settled_before_stop if settles else -1
+        self._settled_base = self.node._settled_before_stop if event.startswith(WATCHDOG_MARK) else -1
         self.node.get_logger().warning(f"insert goal: {event}; re-planning from rest in {RESUME_WAIT_S:g} s "
                                        f"({len(self.resumes)} of max_watchdog_resumes {limit})")
         return self._waiting()
@@ -722,7 +722,7 @@ class _GoalRun:
             elif node._driver_stop is not None:
                 event, node._driver_stop = node._driver_stop, None
                 if event.startswith(WATCHDOG_MARK) or event.startswith(REFUSED_STOP_MARK):
-                    out = self._watchdog_stop(obs, event, settles=event.startswith(WATCHDOG_MARK))
+                    out = self._watchdog_stop(obs, event)
                 else:
                     out = ctrl.abort(obs, f"the driver stopped the motion: {event}")
             elif self._resume_at_s is not None:

@@ -19,9 +19,9 @@ from sensor_msgs.msg import JointState
 from builtin_interfaces.msg import Time
 from std_msgs.msg import Header
 
-from needle_core.heap import freeze_startup_heap
-from needle_core.chunking import is_link_probe
+from needle_core.chunking import is_link_probe_msg
 from needle_core.errors import NeedleError
+from needle_core.heap import freeze_startup_heap
 from needle_core.motor_sim import HardwareModel
 from needle_core.profiles import load_profile
 from needle_interfaces.msg import StageLoad, StepPulseTrain
@@ -179,7 +179,7 @@ class HardwareSimNode(Node):
                 self.model.new_session()
                 self.get_logger().info("step pulses from a new driver: trajectory ids start afresh")
             self._sender = sender
-        if is_link_probe(str(msg.motor), int(msg.trajectory_id), len(msg.step_offsets)):
+        if is_link_probe_msg(msg):
             self._link_pub.publish(link_answer_msg(msg))  # this reader has matched the driver: say so
             return
         found = self.model.receive(chunk_from_msg(msg), now_s=arrived)

@@ -21,8 +21,8 @@ from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
-from needle_core.heap import freeze_startup_heap
 from needle_core.errors import ConfigError, InputError, NeedleError
+from needle_core.heap import freeze_startup_heap
 from needle_core.tissue.runner import PARAMETER_RANGES, TissueNodeConfig, TissueRunner
 from needle_interfaces.msg import StageLoad, TissueState
 

@@ -14,7 +14,7 @@ from typing import Any
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from std_msgs.msg import Header
 
-from needle_core.chunking import is_link_probe
+from needle_core.chunking import is_link_probe_msg
 from needle_interfaces.msg import StepPulseTrain
 
 __all__ = ["LinkPeer", "LINK_TOPIC", "PULSES_TOPIC"]
@@ -33,6 +33,6 @@ class LinkPeer:
         self.answered = 0
 
     def _on_chunk(self, msg: StepPulseTrain) -> None:
-        if is_link_probe(str(msg.motor), int(msg.trajectory_id), len(msg.step_offsets)):
+        if is_link_probe_msg(msg):
             self._pub.publish(Header(stamp=msg.header.stamp, frame_id=str(int(msg.sequence))))
             self.answered += 1

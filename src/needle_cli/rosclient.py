@@ -114,7 +114,6 @@ class RigClient:
         self.node.destroy_node()
         if self.context.ok():
             self.context.shutdown()
-        self._thread.join(timeout=2.0)
 
     def __enter__(self) -> "RigClient":
         return self

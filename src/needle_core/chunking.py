@@ -13,7 +13,7 @@ for the chunks it never sent. :func:`chunk_schedule` is the same cut, eagerly.
 
 from __future__ import annotations
 
-from typing import NamedTuple
+from typing import NamedTuple, Protocol, Sized
 
 import numpy as np
 from numpy.typing import NDArray
@@ -21,7 +21,7 @@ from numpy.typing import NDArray
 from .errors import TrajectoryError
 from .steps import StepSchedule
 
-__all__ = ["PulseChunk", "ChunkCursor", "chunk_schedule", "LINK_PROBE_TRAJECTORY_ID", "is_link_probe"]
+__all__ = ["PulseChunk", "ChunkCursor", "chunk_schedule", "LINK_PROBE_TRAJECTORY_ID", "is_link_probe", "is_link_probe_msg"]
 
 LINK_PROBE_TRAJECTORY_ID = 0
 """Trajectory ids start at 1: a chunk with id 0, no motor and no steps is a link probe."""
@@ -34,6 +34,17 @@ def is_link_probe(motor: str, trajectory_id: int, n_steps: int) -> bool:
     (``needle_driver.link``); it moves nothing and is not compared in a replay.
     """
     return motor == "" and trajectory_id == LINK_PROBE_TRAJECTORY_ID and n_steps == 0
+
+
+class _ChunkFields(Protocol):
+    motor: str
+    trajectory_id: int
+    step_offsets: Sized
+
+
+def is_link_probe_msg(msg: _ChunkFields) -> bool:
+    """:func:`is_link_probe` of a StepPulseTrain (rclpy's or a rosbags-decoded one)."""
+    return is_link_probe(str(msg.motor), int(msg.trajectory_id), len(msg.step_offsets))
 
 
 

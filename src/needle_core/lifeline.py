@@ -108,6 +108,7 @@ class Lifeline:
         self._sock: socket.socket | None = None
         self._sel = selectors.DefaultSelector()
         self._closing = False
+        self._lock = threading.Lock()
         if not SUPPORTED:
             self.problem = f"lifeline {name}: abstract Unix sockets need Linux (platform {sys.platform})"
             return
@@ -131,27 +132,38 @@ class Lifeline:
 
     def _serve(self) -> None:
         # Accept watchers and keep their connections open; close the ones a watcher closed.
+        # The lock orders this with close(): a watcher accepted while the lifeline closes is
+        # closed too (once, registered after close() had closed the rest, it was never closed,
+        # and that watcher never saw the end).
         for s, _ in _ready(self._sel, lambda: self._closing):
             if s is self._sock:
                 try:
                     conn, _addr = s.accept()
                 except OSError:
                     continue
-                conn.setblocking(False)
-                self._sel.register(conn, selectors.EVENT_READ)
+                with self._lock:
+                    if self._closing:
+                        conn.close()
+                        return
+                    conn.setblocking(False)
+                    self._sel.register(conn, selectors.EVENT_READ)
             elif _peer_closed(s):
-                self._sel.unregister(s)
-                s.close()
+                with self._lock:
+                    if self._closing:
+                        return
+                    self._sel.unregister(s)
+                    s.close()
 
     def close(self) -> None:
         """Close the lifeline (a normal shutdown): every watcher sees it end."""
-        self._closing = True
-        for key in list(self._sel.get_map().values()):
-            s = key.fileobj
-            if isinstance(s, socket.socket):
-                s.close()
-        self._sock = None
-        self._sel.close()
+        with self._lock:
+            self._closing = True
+            for key in list(self._sel.get_map().values()):
+                s = key.fileobj
+                if isinstance(s, socket.socket):
+                    s.close()
+            self._sock = None
+            self._sel.close()
 
 
 class LifelineWatch:

@@ -25,7 +25,7 @@ from std_msgs.msg import String
 from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory
 
-from needle_core.chunking import is_link_probe
+from needle_core.chunking import is_link_probe_msg
 from needle_interfaces.msg import StepPulseTrain
 from rosutil import RosGraph, wait_for
 
@@ -85,8 +85,7 @@ class Rig:
                          what="driver subscription")
 
     def _on_pulses(self, msg: StepPulseTrain) -> None:
-        probe = is_link_probe(msg.motor, msg.trajectory_id, len(msg.step_offsets))
-        (self.probes if probe else self.pulses).append(msg)
+        (self.probes if is_link_probe_msg(msg) else self.pulses).append(msg)
 
     def _on_diag(self, msg: DiagnosticArray) -> None:
         self.diag_count += 1

@@ -28,7 +28,7 @@ from needle_cli.bag.compare import Tolerances, format_comparisons
 from needle_cli.bag.idle import wait_idle
 from needle_cli.bag.reading import read_decoded
 from needle_cli.link_peer import LinkPeer
-from needle_core.chunking import is_link_probe
+from needle_core.chunking import is_link_probe_msg
 from needle_cli.bag.replay import NODE_SPECS, compare_replays, replay
 
 PROFILE = "prototype"
@@ -134,7 +134,7 @@ def graph_bag(tmp_path_factory: pytest.TempPathFactory) -> Path:
 def test_driver_replay_is_bit_for_bit(graph_bag: Path) -> None:
     everything = [m for _r, m in read_decoded(graph_bag, topics=["/needle/step_pulses"])]
     # The driver's link probes (answered by hardware_sim) are in the bag but are not compared.
-    chunks = [m for m in everything if not is_link_probe(m.motor, m.trajectory_id, len(m.step_offsets))]
+    chunks = [m for m in everything if not is_link_probe_msg(m)]
     assert len(everything) > len(chunks) and chunks and chunks[-1].last and sum(len(c.step_offsets) for c in chunks) > 10
     first = replay(graph_bag, spec=NODE_SPECS["driver"], rate=RATE)
     assert first.params["profile"] == PROFILE and first.params["backend"] == "sim"

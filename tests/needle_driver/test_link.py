@@ -111,3 +111,14 @@ def test_the_sim_backend_confirms_through_its_link_only_while_streaming() -> Non
 def test_a_probe_is_recognised_by_its_fields() -> None:
     assert is_link_probe("", 0, 0)
     assert not is_link_probe("stage", 0, 0) and not is_link_probe("", 1, 0) and not is_link_probe("", 0, 1)
+
+
+def test_an_answer_is_read_only_from_a_probe_number() -> None:
+    from std_msgs.msg import Header
+
+    from needle_driver.conversions import link_answer_from_msg
+
+    assert link_answer_from_msg(Header(frame_id="7")) == 7
+    assert link_answer_from_msg(Header(frame_id="4294967295")) == 4294967295  # the largest uint32 sequence
+    for bad in ("", "-1", "7.0", " 7", "abc", "1" * 11):
+        assert link_answer_from_msg(Header(frame_id=bad)) is None, bad

@@ -19,7 +19,7 @@ import bisect
 from dataclasses import dataclass, field
 from typing import Any, Callable, Iterable, Mapping, NamedTuple
 
-from needle_core.chunking import is_link_probe
+from needle_core.chunking import is_link_probe_msg
 
 from .compare import Tolerances
 from .reading import RawMessage
@@ -75,10 +75,6 @@ class NodeSpec:
     answers_link: bool = False
 
 
-def _link_probe(msg: Any) -> bool:
-    return is_link_probe(str(msg.motor), int(msg.trajectory_id), len(msg.step_offsets))
-
-
 NODE_SPECS: Mapping[str, NodeSpec] = {
     # The driver's pulse trains must be the same bit for bit: replay determinism.
     "driver": NodeSpec(
@@ -90,7 +86,7 @@ NODE_SPECS: Mapping[str, NodeSpec] = {
         tolerances=Tolerances(abs_tol=0.0, rel_tol=0.0, stamp_tol_s=0.0, exact_topics=frozenset({"/needle/step_pulses"})),
         lifecycle=True,
         stream_keys={"/needle/step_pulses": "motor"},
-        not_outputs={"/needle/step_pulses": _link_probe},
+        not_outputs={"/needle/step_pulses": is_link_probe_msg},
         answers_link=True,
     ),
     # The tissue model is deterministic for a given seed; 1e-9 m / N absolute
