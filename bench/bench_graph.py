@@ -220,6 +220,8 @@ def _rtf(graph: Any) -> dict[str, Any]:
     return out
 
 
+LOOP_TAPS = ("/needle/tip_pose", "/needle/joint_trajectory", "/needle/driver_events", "/needle/motor_states",
+             "/needle/motor_states_executed")
 SUSTAINED_REPLAN_S = 0.02  # 50 Hz corrections: what this graph keeps up with on 2 cores
 
 
@@ -257,7 +259,9 @@ def run() -> dict[str, Any]:
                 elif s.name == "tissue_sim":
                     s = with_params(s, publish_rate_hz=500.0)
                 specs.append(s)
-            rig = Rig(graph, specs=specs, log_dir=Path(tmp) / "loop_logs")
+            # The observer taps only what is measured (and what retract() waits on): each tap is a
+            # subscriber the nodes publish to and a callback in this process, on the same 2 cores.
+            rig = Rig(graph, specs=specs, log_dir=Path(tmp) / "loop_logs", taps=LOOP_TAPS)
             try:
                 rig.start()
                 # The loop at a rate this graph sustains, then (from rest again) at the 200 Hz asked for.

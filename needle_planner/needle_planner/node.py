@@ -70,7 +70,9 @@ RESUME_STRETCH = (1.0, 1.25, 1.6, 2.0, 3.0)  # the re-plan's duration: the time 
 PARAMETERS: dict[str, tuple[Any, str, Any]] = {
     "profile": ("prototype", "rig profile name or YAML path (changed only while no goal runs)", None),
     "insertion_speed_mps": (0.003, "tip speed that sets default durations (m/s); thesis 3 mm/s", (1e-5, 0.02)),
-    "control_rate_hz": (20.0, "monitoring and feedback rate (Hz)", (10.0, 200.0)),
+    "control_rate_hz": (20.0, "monitoring rate (Hz): a goal's checks and, closed loop, a due correction when no "
+                        "tip pose came", (10.0, 200.0)),
+    "feedback_rate_hz": (20.0, "action feedback rate (Hz); at most control_rate_hz", (1.0, 200.0)),
     "replan_period_s": (0.2, "closed loop: time between corrections (s)", (0.005, 5.0)),
     "goal_tolerance_m": (5e-4, "success radius around the target (m)", (1e-6, 0.01)),
     "stale_pose_timeout_s": (0.5, "closed loop: a tip pose older than this holds the rig (s)", (0.02, 10.0)),
@@ -148,7 +150,7 @@ class PlannerNode(Node):
 
     Parameters
     ----------
-    profile (str, prototype), insertion_speed_mps (0.003), control_rate_hz (20),
+    profile (str, prototype), insertion_speed_mps (0.003), control_rate_hz (20), feedback_rate_hz (20),
     replan_period_s (0.2), goal_tolerance_m (5e-4), stale_pose_timeout_s (0.5),
     max_hold_s (2.0), splice_lead_s (0.1), liveliness_lease_s (0.05), settle_timeout_s (3.0), consumer_timeout_s (3.0),
     min_trajectory_subscribers (1),
@@ -574,16 +576,22 @@ class PlannerNode(Node):
                                    duration_s=goal.duration, strategy="", config=cfg)
         epoch = self._now_ns()
         period = 1.0 / v["control_rate_hz"]
+        # Feedback on its own grid: a terminal or an action client needs no 200 Hz of it, and
+        # every message costs this process and each client a publish and a callback.
+        feedback_period = max(1.0 / v["feedback_rate_hz"], period)
         self._clock_fault = self._driver_stop = self._refused = None
         run = _GoalRun(self, goal_handle, ctrl, epoch, self._start_observation(epoch, planner))
         self._goal_run = run
         out = run.out
         try:
-            next_t = (self._now_ns() - epoch) * 1e-9
+            next_t = next_feedback = (self._now_ns() - epoch) * 1e-9
             while (o := out.outcome) is None:
                 next_t += period
                 gate.wait(max(0.0, next_t - (self._now_ns() - epoch) * 1e-9))
-                out = run.advance(feedback=True)
+                feedback = next_t >= next_feedback - 1e-9
+                if feedback:
+                    next_feedback += feedback_period
+                out = run.advance(feedback=feedback)
         finally:
             self._goal_run = None
         self._feedback(goal_handle, out)

@@ -271,32 +271,41 @@ class Launcher:
             if kind == "lifecycle":
                 self._bring_up_lifecycle(node, remaining, alive_or_raise)
                 continue
-            probe = self._probe(kind, arg, node.spec.name)
+            probe, release = self._probe(kind, arg, node.spec.name)
 
             def ok() -> bool:
                 alive_or_raise()
                 return probe()
 
-            wait_until(ok, timeout_s=remaining(), what=f"{node.spec.name}: {check}", interval_s=0.02)
+            try:
+                wait_until(ok, timeout_s=remaining(), what=f"{node.spec.name}: {check}", interval_s=0.02)
+            finally:
+                release()
 
-    def _probe(self, kind: str, arg: str, name: str) -> Callable[[], bool]:
+    def _probe(self, kind: str, arg: str, name: str) -> tuple[Callable[[], bool], Callable[[], None]]:
+        """A readiness check and what releases it once answered.
+
+        A probe is released at once: a topic probe left subscribed would have this process
+        take every message of a 500 Hz simulator topic for the whole session (0.16 of a core
+        of the 2 measured in bench_graph), and it is one more reader its publisher pays for.
+        """
         client = self.client
         if kind == "service":
             from needle_interfaces.srv import PlanInsertion
 
             types = {"/needle/plan": PlanInsertion}
             srv = client.node.create_client(types.get(arg, PlanInsertion), arg)
-            return lambda: bool(srv.service_is_ready())
+            return (lambda: bool(srv.service_is_ready())), (lambda: client.node.destroy_client(srv))
         if kind == "action":
             from needle_interfaces.action import Insert
             from rclpy.action import ActionClient
 
             ac = ActionClient(client.node, Insert, arg)
-            return lambda: bool(ac.server_is_ready())
+            return (lambda: bool(ac.server_is_ready())), ac.destroy
         if kind == "topic":
             latest = client.latest(arg)
-            return lambda: latest.count > 0
-        return lambda: name in client.node_names()
+            return (lambda: latest.count > 0), (lambda: client.node.destroy_subscription(latest.subscription))
+        return (lambda: name in client.node_names()), (lambda: None)
 
     def _bring_up_lifecycle(
         self, node: RunningNode, remaining: Callable[[], float], alive_or_raise: Callable[[], None]

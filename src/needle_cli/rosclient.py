@@ -183,7 +183,7 @@ class RigClient:
     def latest(self, topic: str, type_name: str | None = None, *, qos: Any = 10) -> "Latest":
         msg_type = import_type(type_name or TOPIC_TYPES[topic])
         latest = Latest()
-        self.node.create_subscription(msg_type, topic, latest.put, qos)
+        latest.subscription = self.node.create_subscription(msg_type, topic, latest.put, qos)
         return latest
 
     def node_names(self) -> list[str]:
@@ -195,6 +195,7 @@ class Latest:
 
     def __init__(self) -> None:
         self.msg: Any = None
+        self.subscription: Any = None  # the rclpy subscription filling it (destroy it to stop)
         self.count = 0
         self.stamp_monotonic = 0.0
         self._lock = threading.Lock()

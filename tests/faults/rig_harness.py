@@ -31,7 +31,7 @@ import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable, Iterable, Sequence
+from typing import Any, Callable, Collection, Iterable, Sequence
 
 import psutil
 
@@ -294,7 +294,7 @@ class Rig:
         log_dir: Path | None = None,
         env_extra: dict[str, str] | None = None,
         ready_timeout_s: float = 40.0,
-        taps: bool = True,
+        taps: bool | Collection[str] = True,
     ) -> None:
         from needle_cli.launcher import Launcher, graph_spec
 
@@ -312,10 +312,15 @@ class Rig:
         self._trigger_clients: dict[str, Any] = {}
         self.taps: dict[str, Tap] = {}
         if taps:
-            self._make_taps()
+            self._make_taps(None if taps is True else set(taps))
 
     # --------------------------------------------------------------- topics
-    def _make_taps(self) -> None:
+    def _make_taps(self, only: set[str] | None = None) -> None:
+        """Tap the rig's topics (``only`` those, if given; the step ledger's two always).
+
+        Every tap is a subscriber its publisher pays for and a callback in this process: a
+        benchmark taps only what it measures, so the observer does not load the graph it times.
+        """
         from diagnostic_msgs.msg import DiagnosticArray
         from geometry_msgs.msg import PoseStamped
         from needle_interfaces.msg import StepPulseTrain
@@ -324,17 +329,24 @@ class Rig:
         from trajectory_msgs.msg import JointTrajectory
 
         n = self.node
-        self.taps = {
-            "/needle/step_pulses": Tap(n, StepPulseTrain, "/needle/step_pulses", reliable=True, depth=5000),
-            "/needle/step_abort": Tap(n, Header, "/needle/step_abort", reliable=True),
-            "/needle/driver_events": Tap(n, String, "/needle/driver_events", reliable=True, depth=5000),
-            "/needle/joint_trajectory": Tap(n, JointTrajectory, "/needle/joint_trajectory", reliable=True, depth=5000),
-            "/needle/motor_states": Tap(n, JointState, "/needle/motor_states", reliable=False),
-            "/needle/motor_states_executed": Tap(n, JointState, "/needle/motor_states_executed", reliable=False),
-            "/needle/joint_states": Tap(n, JointState, "/needle/joint_states", reliable=False),
-            "/needle/tip_pose": Tap(n, PoseStamped, "/needle/tip_pose", reliable=False),
-            "/diagnostics": Tap(n, DiagnosticArray, "/diagnostics", reliable=False, depth=2000),
+        kinds: dict[str, tuple[Any, bool, int]] = {
+            "/needle/step_pulses": (StepPulseTrain, True, 5000),
+            "/needle/step_abort": (Header, True, 2000),
+            "/needle/driver_events": (String, True, 5000),
+            "/needle/joint_trajectory": (JointTrajectory, True, 5000),
+            "/needle/motor_states": (JointState, False, 2000),
+            "/needle/motor_states_executed": (JointState, False, 2000),
+            "/needle/joint_states": (JointState, False, 2000),
+            "/needle/tip_pose": (PoseStamped, False, 2000),
+            "/diagnostics": (DiagnosticArray, False, 2000),
         }
+        if only is not None:
+            unknown = only - set(kinds)
+            if unknown:
+                raise ValueError(f"taps: no such rig topic {sorted(unknown)} (known: {sorted(kinds)})")
+            only |= {"/needle/step_pulses", "/needle/step_abort"}
+        self.taps = {topic: Tap(n, kind, topic, reliable=reliable, depth=depth)
+                     for topic, (kind, reliable, depth) in kinds.items() if only is None or topic in only}
         self.ledger = StepLedger(self.taps["/needle/step_pulses"], self.taps["/needle/step_abort"])
 
     def tap(self, topic: str) -> Tap:

@@ -93,6 +93,9 @@ def test_insertion_estop_bag_and_report(graph, tmp_path: Path) -> None:  # type:
     from needle_cli import operations
 
     launcher, client, bag = graph
+    # The readiness probes are released once answered: the launcher's client takes no simulator topic.
+    assert [sub.topic_name for sub in client.node.subscriptions] == []
+    assert [c.srv_name for c in client.node.clients if c.srv_name in ("/needle/plan",)] == []
     hw = _hw_diagnostics(client)
     opened = operations.insert(client, target_xy_m=TARGET, closed_loop=False, duration_s=6.0)
     print(f"open-loop targeting error {opened.error_m * 1e3:.3f} mm: {opened.message}")

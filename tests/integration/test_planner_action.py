@@ -113,6 +113,18 @@ def test_open_loop_without_offset_succeeds(ros_graph: RosGraph) -> None:
     assert all(p.alive() for p in procs)
 
 
+def test_feedback_keeps_its_own_rate_under_a_faster_control_rate(ros_graph: RosGraph) -> None:
+    # Monitoring at 200 Hz, feedback asked at 10 Hz: a 1.5 s goal sends about 15, not about 300.
+    procs, client, states, tips, trajs = _graph(ros_graph, planner={"control_rate_hz": 200.0, "feedback_rate_hz": 10.0})
+    g = Goal(client, _goal(0.21, 0.001, 1.5, True))
+    res = g.result()
+    assert res.success, res.message
+    times = [t for t, _ in g.feedback]
+    rate = (len(times) - 1) / (times[-1] - times[0])
+    assert 7.0 < rate < 13.0, f"{len(times)} feedback messages in {times[-1] - times[0]:.2f} s"
+    assert all(p.alive() for p in procs)
+
+
 def test_second_goal_rejected_and_cancel_stops_at_rest(ros_graph: RosGraph) -> None:
     procs, client, states, tips, trajs = _graph(ros_graph)
     first = Goal(client, _goal(0.24, 0.0, 4.0, False))

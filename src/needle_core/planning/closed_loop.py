@@ -85,7 +85,9 @@ class ControllerConfig:
     ----------
     closed_loop : bool
     replan_period_s : float
-        Closed loop: time between corrections.
+        Closed loop: the period of corrections. They fall due on a fixed grid
+        (a correction computed late does not delay the next), so the rate asked
+        for is the rate kept while corrections can be computed that fast.
     goal_tolerance_m : float
         Success: final tip within this distance of the target.
     stale_pose_timeout_s : float
@@ -183,7 +185,7 @@ class InsertionController:
         self._t_begin = 0.0
         self._end_s = 0.0
         self._deadline_s = math.inf
-        self._last_replan = -math.inf
+        self._next_replan_s = -math.inf  # when the next correction falls due (s)
         self._hold_since: float | None = None
         self._left_at_hold_s = 0.0
         self._pending: PlannedTrajectory | None = None
@@ -338,7 +340,7 @@ class InsertionController:
         self._deadline_s = t0 + 2.0 * planned.duration_s + self.config.settle_timeout_s
         self._goal_a = np.asarray(planned.actuator.sample(planned.duration_s).q)
         pub = self._publish(shift(planned.actuator, t0), t_s=t0, t_end_s=t0 + planned.duration_s, reason="plan")
-        self._last_replan = obs.t_s
+        self._next_replan_s = obs.t_s + self.config.replan_period_s
         self.phase = Phase.INSERTING
         return StepOutput(pub, self._feedback(obs), None)
 
@@ -354,7 +356,21 @@ class InsertionController:
         it is computed from at once) asks this first and skips the rest.
         """
         return (self.config.closed_loop and self.phase in (Phase.INSERTING, Phase.CORRECTING)
-                and t_s - self._last_replan >= self.config.replan_period_s)
+                and t_s >= self._next_replan_s)
+
+    def _replan_taken(self, t_s: float) -> None:
+        """A correction is computed at ``t_s``: the next falls due one period after this one fell due.
+
+        A fixed grid, as a controller manager's update loop keeps: counting the period from
+        the moment a correction is computed would lose, at every correction, the time from
+        its due instant to the pose that arrived after it (up to a pose interval, plus the
+        wait for the CPU), so 200 Hz asked of 500 Hz poses ran at most at 167 Hz. When the
+        grid has fallen more than a period behind (a stall), it restarts half a period from
+        now: no burst of corrections to catch up.
+        """
+        period = self.config.replan_period_s
+        nxt = self._next_replan_s + period
+        self._next_replan_s = nxt if nxt > t_s else t_s + period / 2
 
     def step(self, obs: Observation) -> StepOutput:
         """Advance one control tick."""
@@ -388,11 +404,11 @@ class InsertionController:
             self._deadline_s += held_s  # the hold is not the plan's time
             self.phase = Phase.INSERTING
             resumed = self._retarget(obs, force=True)
-            self._last_replan = obs.t_s
+            self._next_replan_s = obs.t_s + cfg.replan_period_s
             return StepOutput(resumed, self._feedback(obs), None)
         pub: Published | None = None
-        if cfg.closed_loop and obs.t_s - self._last_replan >= cfg.replan_period_s:
-            self._last_replan = obs.t_s
+        if cfg.closed_loop and obs.t_s >= self._next_replan_s:
+            self._replan_taken(obs.t_s)
             pub = self._retarget(obs, force=False)
         if obs.t_s >= self._deadline_s:
             return self._at_end(obs, force_late=True)

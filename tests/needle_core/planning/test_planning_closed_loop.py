@@ -278,3 +278,41 @@ def test_the_hard_end_moves_by_the_time_held() -> None:
     assert o.success, o.message
     assert t > 7.05
     check_published(rig)
+
+
+def _corrections_at(pose_dt_s: float, period_s: float, *, span_s: float = 1.0, stall=None) -> list[float]:
+    """Times at which a controller stepped on every tip pose (every ``pose_dt_s``) computes a correction."""
+    ctrl = InsertionController(planner=PROTO, target_xy_m=TARGET, duration_s=2.0, strategy="",
+                               config=ControllerConfig(closed_loop=True, replan_period_s=period_s))
+    rig = IdealRig(PROTO.profile.geometry.lengths_m, PROTO.home_q(), offset_m=(0.0, 0.0))
+    ctrl.start(rig.observe(0.0))
+    taken = []
+    for k in range(1, int(round(span_s / pose_dt_s)) + 1):
+        t = k * pose_dt_s
+        if stall is not None and stall[0] < t < stall[1]:
+            continue  # no pose arrives (the machine stalled)
+        if ctrl.correction_due(t):
+            taken.append(t)
+            ctrl._replan_taken(t)
+    return taken
+
+
+def test_corrections_fall_due_on_a_fixed_grid_so_the_rate_asked_is_kept() -> None:
+    # Poses every 2 ms over 0.998 s, a correction every 5 ms asked for: due at 5, 10, ..., 995 ms,
+    # each taken at the first pose at or after it: 199 corrections, 200 Hz.
+    taken = _corrections_at(0.002, 0.005, span_s=0.998)
+    assert len(taken) == 199
+    # Every one is within a pose interval of its grid instant, and none is early.
+    for k, t in enumerate(taken, start=1):
+        assert 0.0 <= t - 0.005 * k < 0.002 + 1e-12
+    # Counting the period from the pose a correction was taken on would give 6 ms intervals.
+    assert len(taken) > 0.998 / 0.006 + 30
+
+
+def test_after_a_stall_the_grid_restarts_without_a_burst() -> None:
+    # No pose for 50 ms (10 periods): the first pose after it corrects, and the next correction
+    # comes no sooner than half a period later, not once per missed period.
+    taken = _corrections_at(0.001, 0.005, span_s=0.2, stall=(0.0505, 0.1005))
+    after = [t for t in taken if t > 0.1]
+    assert after[0] == pytest.approx(0.101)
+    assert all(b - a >= 0.0025 - 1e-12 for a, b in zip(taken, taken[1:]))
