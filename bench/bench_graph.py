@@ -222,6 +222,7 @@ def _rtf(graph: Any) -> dict[str, Any]:
 
 LOOP_TAPS = ("/needle/tip_pose", "/needle/joint_trajectory", "/needle/driver_events", "/needle/motor_states",
              "/needle/motor_states_executed")
+LOOP_DECIMATION = 5  # the simulators' side topics at 500 / 5 = 100 Hz (their default rate in tissue_sim)
 SUSTAINED_REPLAN_S = 0.02  # 50 Hz corrections: what this graph keeps up with on 2 cores
 
 
@@ -257,7 +258,11 @@ def run() -> dict[str, Any]:
                 if s.name == "planner":
                     s = with_params(s, control_rate_hz=200.0, replan_period_s=SUSTAINED_REPLAN_S)
                 elif s.name == "tissue_sim":
-                    s = with_params(s, publish_rate_hz=500.0)
+                    # tip poses at 500 Hz close the loop; wrench, tissue state and stage load at 100 Hz
+                    s = with_params(s, publish_rate_hz=500.0, state_decimation=LOOP_DECIMATION)
+                elif s.name == "hardware_sim":
+                    # joint states at its 500 Hz tick; the executed counts (read only by this observer) at 100 Hz
+                    s = with_params(s, executed_decimation=LOOP_DECIMATION)
                 specs.append(s)
             # The observer taps only what is measured (and what retract() waits on): each tap is a
             # subscriber the nodes publish to and a callback in this process, on the same 2 cores.

@@ -10,7 +10,7 @@ from dataclasses import dataclass
 from typing import Any
 
 import rclpy
-from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, SetParametersResult
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, SetParametersResult
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy, HistoryPolicy
@@ -50,6 +50,7 @@ class HardwareSimConfig:
     thrust_model: str = "profile"
     joint_state_rate_hz: float = 500.0
     diagnostics_rate_hz: float = 2.0
+    executed_decimation: int = 1
 
 
 def _check(name: str, value: object) -> str:
@@ -58,6 +59,9 @@ def _check(name: str, value: object) -> str:
         return f"thrust_model: got {value!r}, expected one of {', '.join(THRUST_MODELS)}"
     if name == "joint_state_rate_hz" and not (isinstance(value, float) and 1.0 <= value <= 2000.0):
         return f"joint_state_rate_hz: got {value!r}, expected 1..2000 Hz"
+    if name == "executed_decimation" and not (isinstance(value, int) and not isinstance(value, bool)
+                                              and 1 <= value <= 1000):
+        return f"executed_decimation: got {value!r}, expected an integer 1..1000"
     if name == "diagnostics_rate_hz" and not (isinstance(value, float) and 0.1 <= value <= 50.0):
         return f"diagnostics_rate_hz: got {value!r}, expected 0.1..50 Hz"
     if name == "profile" and not (isinstance(value, str) and value):
@@ -75,7 +79,10 @@ class HardwareSimNode(Node):
     thrust_model : str
         ``profile`` (the profile's own), ``torque`` or ``thesis_literal`` (Table 6.1's 0.53 N).
     joint_state_rate_hz : float
-        Rate of ``/needle/joint_states`` and ``/needle/motor_states_executed`` (500 Hz).
+        Rate of ``/needle/joint_states`` (500 Hz): the tick of the simulation.
+    executed_decimation : int
+        ``/needle/motor_states_executed`` goes out on every this many ticks (1: every tick).
+        No node of the graph reads it; an observer at rest checks does not need 500 Hz of it.
     diagnostics_rate_hz : float
 
     Subscribes
@@ -114,12 +121,15 @@ class HardwareSimNode(Node):
         self.declare_parameter("joint_state_rate_hz", 500.0, ParameterDescriptor(
             description="joint state rate (Hz)", read_only=True,
             floating_point_range=[FloatingPointRange(from_value=1.0, to_value=2000.0)]))
+        self.declare_parameter("executed_decimation", 1, ParameterDescriptor(
+            description="/needle/motor_states_executed on every this many ticks", read_only=True,
+            integer_range=[IntegerRange(from_value=1, to_value=1000, step=1)]))
         self.declare_parameter("diagnostics_rate_hz", 2.0, ParameterDescriptor(
             description="diagnostics rate (Hz)", read_only=True,
             floating_point_range=[FloatingPointRange(from_value=0.1, to_value=50.0)]))
         self.add_on_set_parameters_callback(self._on_set_parameters)
         values = {n: self.get_parameter(n).value for n in ("profile", "thrust_model", "joint_state_rate_hz",
-                                                             "diagnostics_rate_hz")}
+                                                             "diagnostics_rate_hz", "executed_decimation")}
         for n, v in values.items():
             problem = _check(n, v)
             if problem:
@@ -146,6 +156,7 @@ class HardwareSimNode(Node):
         self._stamp = Time()
         self._joints_msg = JointState(header=Header(stamp=self._stamp))
         self._executed_msg = JointState(header=Header(stamp=self._stamp))
+        self._ticks = 0
         self.create_timer(1.0 / self.config.joint_state_rate_hz, self._on_tick)
         self.create_timer(1.0 / self.config.diagnostics_rate_hz, self._publish_diagnostics)
         self.get_logger().info(
@@ -225,7 +236,9 @@ class HardwareSimNode(Node):
         self.model.advance(ns * 1e-9)
         self._stamp.sec, self._stamp.nanosec = divmod(ns, 1_000_000_000)
         self._joints_pub.publish(fill_joint_state(self._joints_msg, self.model.joint_sample()))
-        self._executed_pub.publish(fill_executed(self._executed_msg, self.model))
+        if self._ticks % self.config.executed_decimation == 0:
+            self._executed_pub.publish(fill_executed(self._executed_msg, self.model))
+        self._ticks += 1
 
     def _publish_diagnostics(self) -> None:
         self._diag_pub.publish(diagnostics_msg(self.model, stamp=self.get_clock().now().to_msg(),

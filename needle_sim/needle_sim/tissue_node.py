@@ -45,6 +45,7 @@ _TEXT = {
     "noise_sigma_m": "standard deviation of the tip-pose noise (m)",
     "latency_s": "tip-pose latency (s), rounded to whole publish periods",
     "seed": "seed of the noise generator",
+    "state_decimation": "tip_wrench, tissue_state and stage_load on every this many tip poses",
 }
 
 
@@ -81,6 +82,10 @@ class TissueSimNode(Node):
         Latency of the published tip pose (0 s; 0-1), whole publish periods.
     seed : int
         Seed of the noise (0): the same messages give the same output.
+    state_decimation : int
+        ``/needle/tip_wrench``, ``/needle/tissue_state`` and ``/needle/stage_load`` go out
+        with every this many tip poses (1: each, so all at ``publish_rate_hz``). The tip pose
+        closes the loop; a fast loop need not pay for the rest at its rate.
     use_sim_time : bool
         The physics steps on the joint states' stamps (on /clock's timeline under sim
         time; a zero stamp takes the node clock's now), so a replay is deterministic.
@@ -113,7 +118,7 @@ class TissueSimNode(Node):
                                                        type=ParameterType.PARAMETER_STRING))
         for name, (lo, hi, unit) in PARAMETER_RANGES.items():
             default = getattr(_DEFAULTS, name)
-            if name == "seed":
+            if name in ("seed", "state_decimation"):
                 desc = ParameterDescriptor(description=_TEXT[name], read_only=True,
                                            type=ParameterType.PARAMETER_INTEGER,
                                            integer_range=[IntegerRange(from_value=int(lo), to_value=int(hi), step=1)])
@@ -170,6 +175,8 @@ class TissueSimNode(Node):
         measured = self.runner.measure()
         if measured is not None:
             self._pose_pub.publish(fill_tip_pose(self._pose_msg, *measured))
+        if not self.runner.state_due():
+            return
         self._wrench_pub.publish(fill_tip_wrench(self._wrench_msg, out))
         self._state_pub.publish(fill_tissue_state(self._state_msg, out))
         self._load_pub.publish(fill_stage_load(self._load_msg, out))

@@ -215,3 +215,24 @@ def test_a_link_probe_is_answered_and_moves_nothing(ros_graph: RosGraph) -> None
     wait_for(lambda: hw.exec_steps() == (20, 0, 0), timeout_s=10.0, what="20 steps executed")
     wait_for(lambda: hw.diag.get("stage.received") == "20", timeout_s=10.0, what="diagnostics after the chunk")
     assert hw.diag["violations.total"] == "0", hw.diag
+
+
+def test_executed_states_go_out_on_every_nth_tick(ros_graph: RosGraph) -> None:
+    hw = Hw(ros_graph, {"executed_decimation": 5})
+    counts = {"joints": 0, "executed": 0}
+    ros_graph.node.create_subscription(JointState, "/needle/joint_states",
+                                       lambda _m: counts.__setitem__("joints", counts["joints"] + 1), 50)
+    ros_graph.node.create_subscription(JointState, "/needle/motor_states_executed",
+                                       lambda _m: counts.__setitem__("executed", counts["executed"] + 1), 50)
+    wait_for(lambda: counts["joints"] >= 500, timeout_s=20.0, what="500 joint states")
+    # one executed state per 5 ticks: 100 per 500 joint states (give or take the window's ends)
+    assert 0.18 <= counts["executed"] / counts["joints"] <= 0.22, counts
+    assert hw.proc.alive()
+
+
+def test_an_executed_decimation_out_of_range_names_the_limit() -> None:
+    from needle_sim.hardware_node import _check
+
+    assert _check("executed_decimation", 5) == ""
+    for bad in (0, 1001, 2.5, True):
+        assert _check("executed_decimation", bad) == f"executed_decimation: got {bad!r}, expected an integer 1..1000"

@@ -42,7 +42,9 @@ PARAMETER_RANGES: dict[str, tuple[float, float, str]] = {
     "noise_sigma_m": (0.0, 0.01, "m"),
     "latency_s": (0.0, 1.0, "s"),
     "seed": (0, 2**31 - 1, ""),
+    "state_decimation": (1, 1000, ""),
 }
+_INTEGERS = ("seed", "state_decimation")
 
 
 @dataclass(frozen=True)
@@ -56,6 +58,7 @@ class TissueNodeConfig:
     noise_sigma_m: float = 0.0
     latency_s: float = 0.0
     seed: int = 0
+    state_decimation: int = 1
 
     def __post_init__(self) -> None:
         for name in ("profile", "tissue_profile"):
@@ -64,7 +67,7 @@ class TissueNodeConfig:
                 raise ConfigError(name, v, "a profile name or .yaml path")
         for name, (lo, hi, unit) in PARAMETER_RANGES.items():
             v = getattr(self, name)
-            is_int = name == "seed"
+            is_int = name in _INTEGERS
             ok_type = isinstance(v, int) if is_int else isinstance(v, (int, float))
             if isinstance(v, bool) or not ok_type or not math.isfinite(float(v)) or not lo <= v <= hi:
                 kind = "an integer" if is_int else f"a number in {unit}"
@@ -118,6 +121,7 @@ class TissueRunner:
         self.steps = 0
         self.rejected = 0
         self._next_publish_s = -math.inf
+        self._publishes = 0  # publish_due answers True so far
         self._order_names: tuple[str, ...] | None = None
         self._order: list[int] = []
 
@@ -224,7 +228,17 @@ class TissueRunner:
             return False
         period = 1.0 / self.config.publish_rate_hz
         self._next_publish_s = (math.floor(out.t_s / period + 1e-6) + 1) * period
+        self._publishes += 1
         return True
+
+    def state_due(self) -> bool:
+        """After a ``publish_due``: the state topics (wrench, tissue state, stage load) go out too.
+
+        They go out on every ``state_decimation``-th publish, the first included: the tip
+        pose closes the loop at the publish rate; the rest need not (a function of the
+        messages, as ``publish_due`` is).
+        """
+        return (self._publishes - 1) % self.config.state_decimation == 0
 
     def measure(self) -> tuple[float, TipPose] | None:
         """The tip pose as the sensor reports it now (noise, latency), or None while filling."""

@@ -131,3 +131,25 @@ def test_joint_order_is_rechecked_whenever_the_names_change() -> None:
     with pytest.raises(InputError) as e:
         r.accept(t_s=0.003, names=NAMES, positions=[0.0, math.nan, 0.0])
     assert str(e.value) == "position[1] (theta2): got np.float64(nan), must be finite"
+
+
+def test_the_state_topics_go_out_with_every_nth_tip_pose_the_first_included() -> None:
+    r = TissueRunner(TissueNodeConfig(publish_rate_hz=500.0, state_decimation=5))
+    poses, states = [], []
+    for k in range(0, 501):
+        t = 10.0 + k / 1000.0  # joint states at 1 kHz, publishing at 500 Hz: 0.5 s, 251 poses
+        r.accept(t_s=t, names=NAMES, positions=[0.0, 0.0, 0.0])
+        if r.publish_due():
+            poses.append(round(r.latest.t_s, 6))
+            if r.state_due():
+                states.append(round(r.latest.t_s, 6))
+    assert len(poses) == 251
+    # every 5th pose from the first: 10.000, 10.010, ..., 10.500 (100 Hz)
+    assert states == [round(10.0 + 0.01 * i, 6) for i in range(51)]
+
+
+def test_a_state_decimation_out_of_range_names_the_limit() -> None:
+    for bad in (0, 1001, 2.5, True):
+        with pytest.raises(ConfigError) as e:
+            TissueNodeConfig(state_decimation=bad)
+        assert "state_decimation" in str(e.value) and "1000" in str(e.value)
