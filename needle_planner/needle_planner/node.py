@@ -75,6 +75,8 @@ PARAMETERS: dict[str, tuple[Any, str, Any]] = {
     "feedback_rate_hz": (20.0, "action feedback rate (Hz); at most control_rate_hz", (1.0, 200.0)),
     "replan_period_s": (0.2, "closed loop: time between corrections (s)", (0.005, 5.0)),
     "goal_tolerance_m": (5e-4, "success radius around the target (m)", (1e-6, 0.01)),
+    "correction_deadband_m": (1e-6, "closed loop: a due correction whose aim moved less than this is not "
+                              "published (m); 0 publishes every one", (0.0, 1e-3)),
     "stale_pose_timeout_s": (0.5, "closed loop: a tip pose older than this holds the rig (s)", (0.02, 10.0)),
     "max_hold_s": (2.0, "closed loop: holding longer than this aborts (s)", (0.1, 60.0)),
     "splice_lead_s": (0.1, "a new trajectory starts this long after it is computed (s)", (0.0, 1.0)),
@@ -151,7 +153,7 @@ class PlannerNode(Node):
     Parameters
     ----------
     profile (str, prototype), insertion_speed_mps (0.003), control_rate_hz (20), feedback_rate_hz (20),
-    replan_period_s (0.2), goal_tolerance_m (5e-4), stale_pose_timeout_s (0.5),
+    replan_period_s (0.2), goal_tolerance_m (5e-4), correction_deadband_m (1e-6), stale_pose_timeout_s (0.5),
     max_hold_s (2.0), splice_lead_s (0.1), liveliness_lease_s (0.05), settle_timeout_s (3.0), consumer_timeout_s (3.0),
     min_trajectory_subscribers (1),
     mode (open_loop | closed_loop), default_strategy (cubic | spline | wave | min_energy).
@@ -565,6 +567,7 @@ class PlannerNode(Node):
             closed_loop=closed, replan_period_s=v["replan_period_s"], goal_tolerance_m=v["goal_tolerance_m"],
             stale_pose_timeout_s=v["stale_pose_timeout_s"], splice_lead_s=v["splice_lead_s"],
             max_hold_s=v["max_hold_s"], settle_timeout_s=v["settle_timeout_s"],
+            correction_deadband_m=v["correction_deadband_m"],
         )
         planner = self._planner
         gate = threading.Event()

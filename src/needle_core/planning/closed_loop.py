@@ -103,6 +103,10 @@ class ControllerConfig:
         Shortest blend of a correction.
     correction_deadband_m : float
         Goal changes smaller than this are not re-published.
+    finish_fraction : float
+        Closed loop, after the plan's own end: corrections go on while the measured
+        tip is off by more than this fraction of ``goal_tolerance_m``, and the goal
+        reports success before its hard end only once the tip, at rest, is within it.
     """
 
     closed_loop: bool
@@ -114,6 +118,7 @@ class ControllerConfig:
     settle_timeout_s: float = 3.0
     min_correction_s: float = 0.3
     correction_deadband_m: float = 1e-6
+    finish_fraction: float = 0.25
 
 
 class Observation(NamedTuple):
@@ -185,6 +190,7 @@ class InsertionController:
         self._t_begin = 0.0
         self._end_s = 0.0
         self._deadline_s = math.inf
+        self._goal_end_s = math.inf  # the plan's own end: corrections past it only to reach the tolerance
         self._next_replan_s = -math.inf  # when the next correction falls due (s)
         self._hold_since: float | None = None
         self._left_at_hold_s = 0.0
@@ -338,6 +344,7 @@ class InsertionController:
         # A hard end: corrections move the plan's end, but never past this (the
         # planned duration, then settle_timeout_s, then as long again to correct).
         self._deadline_s = t0 + 2.0 * planned.duration_s + self.config.settle_timeout_s
+        self._goal_end_s = t0 + planned.duration_s
         self._goal_a = np.asarray(planned.actuator.sample(planned.duration_s).q)
         pub = self._publish(shift(planned.actuator, t0), t_s=t0, t_end_s=t0 + planned.duration_s, reason="plan")
         self._next_replan_s = obs.t_s + self.config.replan_period_s
@@ -357,6 +364,23 @@ class InsertionController:
         """
         return (self.config.closed_loop and self.phase in (Phase.INSERTING, Phase.CORRECTING)
                 and t_s >= self._next_replan_s)
+
+    def _finish_error_m(self) -> float:
+        return self.config.finish_fraction * self.config.goal_tolerance_m
+
+    def _may_correct(self, obs: Observation) -> bool:
+        """Corrections run until the plan's own end; after it, only while the tip is off by more
+        than ``finish_fraction`` of ``goal_tolerance_m``.
+
+        A correction needs at least ``min_correction_s`` from its splice, so near the end each
+        one moves the plan's end later. Without a bound they chased it: the aim moves by more
+        than the deadband at every correction while the tissue deflects the needle, so every
+        closed-loop goal ran to its hard end (a 4 s insertion reported after 12 s).
+        """
+        if self.phase == Phase.INSERTING and obs.t_s < self._goal_end_s:
+            return True
+        tip, _, _ = self._tip(obs)
+        return float(np.hypot(*(tip - self.target))) > self._finish_error_m()
 
     def _replan_taken(self, t_s: float) -> None:
         """A correction is computed at ``t_s``: the next falls due one period after this one fell due.
@@ -402,12 +426,13 @@ class InsertionController:
                 planned, self._pending = self._pending, None
                 return self._begin(planned, obs)
             self._deadline_s += held_s  # the hold is not the plan's time
+            self._goal_end_s += held_s
             self.phase = Phase.INSERTING
             resumed = self._retarget(obs, force=True)
             self._next_replan_s = obs.t_s + cfg.replan_period_s
             return StepOutput(resumed, self._feedback(obs), None)
         pub: Published | None = None
-        if cfg.closed_loop and obs.t_s >= self._next_replan_s:
+        if cfg.closed_loop and obs.t_s >= self._next_replan_s and self._may_correct(obs):
             self._replan_taken(obs.t_s)
             pub = self._retarget(obs, force=False)
         if obs.t_s >= self._deadline_s:
@@ -426,12 +451,13 @@ class InsertionController:
         tip, _, source = self._tip(obs)
         err = float(np.hypot(*(tip - self.target)))
         loop = "closed loop" if cfg.closed_loop else "open loop"
+        if cfg.closed_loop and not late and err > self._finish_error_m():
+            # At rest but not yet as close as corrections get it: correct from rest, until the hard end.
+            self.phase = Phase.CORRECTING
+            return StepOutput(None, self._feedback(obs), None)
         if err <= cfg.goal_tolerance_m:
             return self._finish(obs, True, f"{loop}: reached the target, tip error {err:.3g} m ({source}) "
                                            f"within goal_tolerance_m {cfg.goal_tolerance_m:g} m")
-        if cfg.closed_loop and not late:
-            self.phase = Phase.CORRECTING
-            return StepOutput(None, self._feedback(obs), None)
         note = f"; {self._note}" if self._note else ""
         return self._finish(obs, False, f"{loop}: tip error {err:.3g} m ({source}) exceeds goal_tolerance_m "
                                         f"{cfg.goal_tolerance_m:g} m by {err - cfg.goal_tolerance_m:.3g} m{note}")
@@ -499,5 +525,9 @@ def validate_controller_config(cfg: ControllerConfig) -> None:
         v = getattr(cfg, name)
         if not (math.isfinite(v) and v > 0.0):
             raise InputError(name, v, "must be finite and > 0")
+    if not (math.isfinite(cfg.finish_fraction) and 0.0 < cfg.finish_fraction <= 1.0):
+        raise InputError("finish_fraction", cfg.finish_fraction, "must be > 0 and <= 1")
+    if not (math.isfinite(cfg.correction_deadband_m) and cfg.correction_deadband_m >= 0.0):
+        raise InputError("correction_deadband_m", cfg.correction_deadband_m, "must be finite and >= 0 m")
     if not (math.isfinite(cfg.splice_lead_s) and cfg.splice_lead_s >= 0.0):
         raise InputError("splice_lead_s", cfg.splice_lead_s, "must be finite and >= 0 s")

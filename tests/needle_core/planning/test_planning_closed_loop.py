@@ -316,3 +316,23 @@ def test_after_a_stall_the_grid_restarts_without_a_burst() -> None:
     after = [t for t in taken if t > 0.1]
     assert after[0] == pytest.approx(0.101)
     assert all(b - a >= 0.0025 - 1e-12 for a, b in zip(taken, taken[1:]))
+
+
+def test_a_tip_that_keeps_drifting_ends_the_goal_at_its_planned_end_not_at_the_deadline() -> None:
+    # A measured tip that drifts 0.1 mm/s off the model (tissue deflection growing as the
+    # needle goes in): every correction moves the aim by 2 um, over the 1 um deadband. The
+    # corrections near the end each need min_correction_s, so each moved the plan's end
+    # again, and the goal ran to its hard end (2 * 2 s + settle 3 s) before it reported.
+    def drifting(t: float, rig: IdealRig):
+        return rig.true_tip(t) + np.array([0.0, 1e-4 * t]), t
+
+    cfg = ControllerConfig(closed_loop=True, replan_period_s=DT)
+    rig, outs, t = _run_with_tip(drifting, replan_period_s=DT)
+    o = outs[-1].outcome
+    assert o is not None and o.success, o.message
+    # The plan starts splice_lead_s after the goal and runs 2 s; corrections until its end,
+    # the last one ending at most splice_lead_s + min_correction_s after it; then a step or
+    # two to see the tip settled there.
+    assert o.duration_s <= 2 * cfg.splice_lead_s + 2.0 + cfg.min_correction_s + 2 * DT + 1e-9
+    assert math.hypot(*(rig.true_tip(t) + np.array([0.0, 1e-4 * t]) - TARGET)) < cfg.goal_tolerance_m
+    check_published(rig)
