@@ -19,6 +19,7 @@ from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackRet
 from rclpy.duration import Duration
 from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallbacks
 from rclpy.qos import HistoryPolicy, LivelinessPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.serialization import deserialize_message
 from rclpy.subscription import Subscription
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Header, String
@@ -47,6 +48,7 @@ from .conversions import (
 )
 from .core import LIMIT_POLICIES, DriverConfig, DriverCore
 from .link import StepLink
+from .trajectory_wire import trajectory_from_cdr
 
 __all__ = ["DriverNode", "main", "PARAMETERS", "check_parameter", "TRAJECTORY_TOPIC"]
 
@@ -223,6 +225,7 @@ class DriverNode(LifecycleNode):
         self._entities: list[Any] = []
         self._alive_writers: int | None = None
         self._lease_watch: Subscription | None = None  # on the safety node (see on_configure)
+        self._splice_logged_s = -math.inf  # when an accepted splice was last logged (steady s)
         self._link_answers: Subscription | None = None  # on the safety node: hardware_sim's answers
         self._pulses_pub: Any = None
         self._link: StepLink | None = None  # backend sim: the probe-and-answer check of /needle/step_pulses
@@ -293,7 +296,12 @@ class DriverNode(LifecycleNode):
         elif level == "warning":
             log.warning(text)
         elif level == "splice":
-            log.info(text, throttle_duration_sec=SPLICE_NOTE_PERIOD_S)
+            # Throttled here: rclpy's own throttle is checked only after it has found the
+            # caller's frame and file (a realpath per call), at every one of 100s a second.
+            now = time.monotonic()
+            if now - self._splice_logged_s >= SPLICE_NOTE_PERIOD_S:
+                self._splice_logged_s = now
+                log.info(text)
         else:
             log.info(text)
         self._events_pub.publish(String(data=text))
@@ -370,7 +378,9 @@ class DriverNode(LifecycleNode):
             self._lease_watch = self.safety.create_subscription(
                 JointTrajectory, TRAJECTORY_TOPIC, lambda _raw: None, qos, raw=True,
                 event_callbacks=SubscriptionEventCallbacks(liveliness=self._on_liveliness))
-        self._entities.append(self.create_subscription(JointTrajectory, TRAJECTORY_TOPIC, self._on_trajectory, qos))
+        # Raw: the bytes are read by needle_driver.trajectory_wire (no Python object per point).
+        self._entities.append(self.create_subscription(JointTrajectory, TRAJECTORY_TOPIC, self._on_trajectory, qos,
+                                                       raw=True))
         self._event(f"configured: profile {profile.name}, backend {config.backend}, policy {config.limit_policy}, "
                     f"soft limits {core.limits_steps} steps")
         return TransitionCallbackReturn.SUCCESS
@@ -463,11 +473,17 @@ class DriverNode(LifecycleNode):
         for e in core.confirm_stop(report):
             self._event(e, level="warning" if "past the cut" in e else "info")
 
-    def _on_trajectory(self, msg: JointTrajectory, info: Any) -> None:
+    def _on_trajectory(self, raw: bytes, info: Any) -> None:
         # The conversion reads only the message: it runs before the core lock is taken.
+        start_s: float | None = None
         try:
-            traj: JointTrajectoryData | str = trajectory_from_msg(msg)
-        except (ValueError, TypeError) as exc:
+            got = trajectory_from_cdr(raw)
+            if got is None:  # not the regular shape: as a message (the same data, the same checks)
+                msg = deserialize_message(raw, JointTrajectory)
+                got = trajectory_from_msg(msg), start_from_msg(msg)
+            traj: JointTrajectoryData | str = got[0]
+            start_s = got[1]
+        except (ValueError, TypeError, RuntimeError) as exc:
             traj = f"rejected: malformed JointTrajectory ({exc})"
         gid = info.get("publisher_gid") if isinstance(info, dict) else None
         sender = bytes(gid["data"])[:16] if isinstance(gid, dict) and "data" in gid else b""
@@ -479,7 +495,7 @@ class DriverNode(LifecycleNode):
             problem = core.backend.confirm_link()
             if problem:
                 traj = f"rejected: {problem}"
-        self._submit(traj, start_from_msg(msg), sender)
+        self._submit(traj, start_s, sender)
 
     def _on_pulses_matched(self, info: Any, link: StepLink | None) -> None:
         if link is not None and info.current_count_change > 0:

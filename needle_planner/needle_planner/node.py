@@ -41,6 +41,7 @@ from std_msgs.msg import String
 from trajectory_msgs.msg import JointTrajectory
 
 from . import conversions as cv
+from .trajectory_wire import hermite_to_cdr
 
 __all__ = ["PlannerNode", "main", "PARAMETERS"]
 
@@ -461,7 +462,9 @@ class PlannerNode(Node):
         if out.publish is not None:
             self._answers_at_publish = self._driver_answers
             stamp = epoch_ns + int(round(out.publish.t0_s * 1e9))
-            self._traj_pub.publish(cv.hermite_to_msg(self._planner.profile.joint_names, out.publish.joints, stamp_ns=stamp))
+            # As bytes: the message hermite_to_msg builds, serialised without a Python object per knot.
+            self._traj_pub.publish(hermite_to_cdr(self._planner.profile.joint_names, out.publish.joints,
+                                                  stamp_ns=stamp, frame_id=cv.FRAME_ID))
 
     def _feedback(self, goal_handle: Any, out: StepOutput) -> None:
         fb = Insert.Feedback()
