@@ -72,12 +72,26 @@ def _coupled_tip(
     return float(np.sum(lengths[1:] * np.cos(phi))), float(np.sum(lengths[1:] * np.sin(phi)))
 
 
+def _grid_heights(lengths: NDArray[np.float64], mechanism: CoupledMechanism,
+                  grid: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Tip height over the first revolute joint (m) at every motor angle of ``grid``.
+
+    With the mechanism's ``joint_angles_array`` (a BarMechanism has it) the whole grid is one
+    numpy evaluation: a correction's IK spent 1.2 ms of its 1.5 here, one angle at a time.
+    """
+    many = getattr(mechanism, "joint_angles_array", None)
+    if many is None:
+        return np.array([_coupled_tip(lengths, mechanism.joint_angles(float(p)))[1] for p in grid])
+    theta = np.asarray(many(grid), dtype=np.float64)
+    return np.sum(lengths[1:] * np.sin(np.cumsum(theta, axis=1)), axis=1)
+
+
 def _y_roots(
     lengths: NDArray[np.float64], mechanism: CoupledMechanism, y_target: float, lo: float, hi: float
 ) -> tuple[list[float], int]:
     """Every motor angle in [lo, hi] with tip height y_target, refined to machine precision."""
     grid = np.linspace(lo, hi, _GRID)
-    vals = np.array([_coupled_tip(lengths, mechanism.joint_angles(float(p)))[1] - y_target for p in grid])
+    vals = _grid_heights(lengths, mechanism, grid) - y_target
     roots: list[float] = []
     iters = 0
     for a, b, fa, fb in zip(grid[:-1], grid[1:], vals[:-1], vals[1:]):
@@ -159,8 +173,8 @@ def solve_ik_coupled(
                 f"{where} is blocked by the motor limit: motor angle {beyond:.6g} rad is beyond "
                 f"limit {side:.6g} rad by {abs(beyond - side):.3g} rad"
             )
-        ys = [_coupled_tip(lengths, mechanism.joint_angles(float(p)))[1] for p in np.linspace(m_lo, m_hi, _GRID)]
-        y_min, y_max = min(ys), max(ys)
+        ys = _grid_heights(lengths, mechanism, np.linspace(m_lo, m_hi, _GRID))
+        y_min, y_max = float(ys.min()), float(ys.max())
         gap = goal[1] - y_max if goal[1] > y_max else y_min - goal[1]
         raise UnreachableError(
             f"{where} is outside the workspace by {gap:.3g} m: the motor's travel "

@@ -225,3 +225,34 @@ def test_dispatch_on_profile_coupling() -> None:
 def test_bad_target_is_an_input_error() -> None:
     with pytest.raises(InputError, match="target_xy_m"):
         solve_ik(profile=load_profile("thesis4"), target_xy_m=(0.2, math.nan))
+
+
+def test_the_root_grid_is_the_same_evaluated_at_once_or_one_angle_at_a_time() -> None:
+    # A mechanism with joint_angles_array has its whole grid evaluated in one numpy pass; one
+    # without it (only the protocol) one angle at a time. Same heights, same roots, same answer.
+    from needle_core import ik_coupled
+    from needle_core.mechanism import BarMechanism
+    from needle_core.profiles import load_profile
+
+    prof = load_profile("prototype")
+    mech = BarMechanism.from_profile(prof)
+
+    class ProtocolOnly:
+        n_revolute = mech.n_revolute
+        motor_angle_limits_rad = mech.motor_angle_limits_rad
+
+        def joint_angles(self, p: float):  # type: ignore[no-untyped-def]
+            return mech.joint_angles(p)
+
+        def joint_angles_derivative(self, p: float):  # type: ignore[no-untyped-def]
+            return mech.joint_angles_derivative(p)
+
+    grid = np.linspace(-0.5 * np.pi, 0.5 * np.pi, 401)
+    lengths = prof.geometry.lengths_m
+    np.testing.assert_array_equal(ik_coupled._grid_heights(lengths, mech, grid),
+                                  ik_coupled._grid_heights(lengths, ProtocolOnly(), grid))
+    for target in ([0.23, 0.001], [0.21, -0.002], [0.25, 0.0]):
+        a = ik_coupled.solve_ik_coupled(profile=prof, target_xy_m=target, mechanism=mech, seed=0.1)
+        b = ik_coupled.solve_ik_coupled(profile=prof, target_xy_m=target, mechanism=ProtocolOnly(), seed=0.1)
+        np.testing.assert_array_equal(a.q, b.q)
+        assert a.residual_m < 1e-9
