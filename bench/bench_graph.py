@@ -11,8 +11,12 @@ floor
     Two hops, like tissue_sim -> planner -> driver.
 closed loop
     During a closed-loop insertion with the planner at its fastest settings
-    (``control_rate_hz`` 200, ``replan_period_s`` at its lower limit) and
-    tissue_sim publishing at 500 Hz: for every correction trajectory received
+    (``control_rate_hz`` 200, ``replan_period_s`` at its lower limit,
+    ``correction_deadband_m`` 0 so that every due correction is sent) and the
+    simulators at 250 Hz (hardware_sim's joint states, tissue_sim's tip poses:
+    a fresh pose for every 5 ms correction; their side topics at 250 / 3 Hz);
+    first at the 50 Hz this graph sustains with the default deadband, then at
+    the 200 Hz asked for: for every correction trajectory received
     here (a subscriber beside the driver's, on the same host), the latency
     from the tip pose it was computed from (the newest tip pose received
     before the planner's decision instant ``header.stamp - splice_lead_s``)
@@ -142,11 +146,14 @@ def _closed_loop(rig: Any) -> dict[str, Any]:
     control_hz = float(node_param(rig, "planner", "control_rate_hz", 20.0))
     procs = {n.spec.name: psutil.Process(n.proc.pid) for n in rig.launcher.nodes}
     cpu0 = {n: p.cpu_times() for n, p in procs.items()}
+    me = psutil.Process()
+    me0 = sum(me.cpu_times()[:2])
     t0 = time.time()
     run = rig.insert(TARGET, duration_s=4.0, closed_loop=True)
     res = run.wait(timeout_s=30.0)
     wall = time.time() - t0
     cpu = {n: (sum(p.cpu_times()[:2]) - sum(cpu0[n][:2])) / wall for n, p in procs.items()}
+    observer = (sum(me.cpu_times()[:2]) - me0) / wall
     rss = rig.rss()
 
     poses = rig.taps["/needle/tip_pose"].since(t0)
@@ -178,6 +185,7 @@ def _closed_loop(rig: Any) -> dict[str, Any]:
         "decision_p50_ms": 1000 * _pct(decision, 50),
         "decision_p99_ms": 1000 * _pct(decision, 99),
         "cpu_share": {n: round(v, 3) for n, v in cpu.items()},
+        "observer_cpu_share": round(observer, 3),  # this process: taps, action client, the launcher's client
         "rss_mb": {n: round(v, 1) for n, v in rss.items()},
         "insertion_wall_s": wall,
     }
@@ -222,7 +230,8 @@ def _rtf(graph: Any) -> dict[str, Any]:
 
 LOOP_TAPS = ("/needle/tip_pose", "/needle/joint_trajectory", "/needle/driver_events", "/needle/motor_states",
              "/needle/motor_states_executed")
-LOOP_DECIMATION = 5  # the simulators' side topics at 500 / 5 = 100 Hz (their default rate in tissue_sim)
+SIM_RATE_HZ = 250.0  # joint states and tip poses: above the 200 Hz loop, so each correction has a fresh pose
+LOOP_DECIMATION = 3  # the simulators' side topics at 250 / 3 = 83 Hz
 SUSTAINED_REPLAN_S = 0.02  # 50 Hz corrections: what this graph keeps up with on 2 cores
 
 
@@ -258,21 +267,26 @@ def run() -> dict[str, Any]:
                 if s.name == "planner":
                     s = with_params(s, control_rate_hz=200.0, replan_period_s=SUSTAINED_REPLAN_S)
                 elif s.name == "tissue_sim":
-                    # tip poses at 500 Hz close the loop; wrench, tissue state and stage load at 100 Hz
-                    s = with_params(s, publish_rate_hz=500.0, state_decimation=LOOP_DECIMATION)
+                    # tip poses close the loop at SIM_RATE_HZ; wrench, tissue state and stage load slower
+                    s = with_params(s, publish_rate_hz=SIM_RATE_HZ, state_decimation=LOOP_DECIMATION)
                 elif s.name == "hardware_sim":
-                    # joint states at its 500 Hz tick; the executed counts (read only by this observer) at 100 Hz
-                    s = with_params(s, executed_decimation=LOOP_DECIMATION)
+                    # joint states at its tick; the executed counts (read only by this observer) slower
+                    s = with_params(s, joint_state_rate_hz=SIM_RATE_HZ, executed_decimation=LOOP_DECIMATION)
                 specs.append(s)
             # The observer taps only what is measured (and what retract() waits on): each tap is a
             # subscriber the nodes publish to and a callback in this process, on the same 2 cores.
-            rig = Rig(graph, specs=specs, log_dir=Path(tmp) / "loop_logs", taps=LOOP_TAPS)
+            rig = Rig(graph, specs=specs, log_dir=Path(tmp) / "loop_logs", taps=LOOP_TAPS,
+                      stamp_only_taps=("/needle/joint_trajectory",))
             try:
                 rig.start()
                 # The loop at a rate this graph sustains, then (from rest again) at the 200 Hz asked for.
                 figures["closed_loop"] = _closed_loop(rig)
                 rig.retract()
                 _set_planner(graph, "replan_period_s", 0.005)
+                # Every due correction sent: the rate counted is then the loop's, and every
+                # iteration's latency is measured (with the 1 um default, corrections whose aim
+                # moved less are skipped).
+                _set_planner(graph, "correction_deadband_m", 0.0)
                 figures["closed_loop_200hz"] = _closed_loop(rig)
             finally:
                 rig.close()
@@ -286,13 +300,15 @@ def run() -> dict[str, Any]:
     why = []
     if not rate >= 200.0:
         cpu = sum(loop["cpu_share"].values())
+        obs = loop["observer_cpu_share"]
         why.append(f"asked for 200 Hz (replan_period_s 0.005), the graph sustained {rate:.1f} Hz: the four nodes "
-                   f"use {cpu:.2f} of the 2 cores, much of it rclpy's Python executor waking for the 500 Hz "
-                   f"simulator topics (bench_executor: its C++ events executor costs less, but is not used; "
-                   f"see the README); what one correction costs each is in the planner.correction and "
-                   f"splice rows (bench_planner, bench_splice)")
+                   f"use {cpu:.2f} of the 2 cores and this observer {obs:.2f}; what one correction costs the "
+                   f"planner and the driver is in the planner.correction and splice rows (bench_planner, "
+                   f"bench_splice)")
     if not loop["e2e_p99_ms"] < 10.0:
-        why.append(f"e2e p99 {loop['e2e_p99_ms']:.2f} ms >= 10 ms")
+        cpu = sum(loop["cpu_share"].values()) + loop["observer_cpu_share"]
+        why.append(f"e2e p99 {loop['e2e_p99_ms']:.2f} ms >= 10 ms (the five processes use {cpu:.2f} of the 2 "
+                   f"cores: corrections wait for the CPU)")
     figures["reach"] = {"closed_loop_200hz_p99_10ms": met, "why_not": "; ".join(why)}
     return figures
 

@@ -721,9 +721,9 @@ class _GoalRun:
             if self.out.outcome is not None:
                 return self.out
             node, gh, ctrl = self.node, self.goal_handle, self.ctrl
+            if only_if_due and not ctrl.correction_due((node._now_ns() - self.epoch_ns) * 1e-9):
+                return self.out  # decided on the clock alone: no joint state taken for a pose that is not used
             obs = node._observe(self.epoch_ns)
-            if only_if_due and not ctrl.correction_due(obs.t_s):
-                return self.out
             if self._finished is not None:
                 done = node.driver_at_rest() or obs.t_s - self._finished_at_s >= FINISH_WAIT_S
                 out = self._finished if done else self._waiting()

@@ -25,10 +25,12 @@ import functools
 import math
 import os
 import signal
+import struct
 import subprocess
 import sys
 import threading
 import time
+import types
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable, Collection, Iterable, Sequence
@@ -154,7 +156,10 @@ class Tap:
     taken for a slow graph. ``time.time()`` at the callback where the middleware gives none.
     """
 
-    def __init__(self, node: Any, msg_type: Any, topic: str, *, reliable: bool, depth: int = 2000) -> None:
+    def __init__(self, node: Any, msg_type: Any, topic: str, *, reliable: bool, depth: int = 2000,
+                 stamp_only: bool = False) -> None:
+        """``stamp_only``: keep only each message's ``header.stamp``, read from its bytes (a
+        benchmark's observer of 8 kB trajectories at 200 Hz need not deserialise them)."""
         from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 
         qos = QoSProfile(
@@ -166,7 +171,14 @@ class Tap:
         self.items: list[tuple[float, Any]] = []
         self._lock = threading.Lock()
         self._listeners: list[Callable[[float, Any], None]] = []
-        self.sub = node.create_subscription(msg_type, topic, self._put, qos)
+        self.sub = node.create_subscription(msg_type, topic, self._put_stamp if stamp_only else self._put, qos,
+                                            raw=stamp_only)
+
+    def _put_stamp(self, raw: bytes, info: Any) -> None:
+        # A header first: after the 4-byte CDR encapsulation, int32 sec and uint32 nanosec.
+        sec, nanosec = struct.unpack_from("<iI", raw, 4)
+        self._put(types.SimpleNamespace(header=types.SimpleNamespace(
+            stamp=types.SimpleNamespace(sec=sec, nanosec=nanosec))), info)
 
     def _put(self, msg: Any, info: Any) -> None:
         received_ns = info.get("received_timestamp") if isinstance(info, dict) else None
@@ -295,6 +307,7 @@ class Rig:
         env_extra: dict[str, str] | None = None,
         ready_timeout_s: float = 40.0,
         taps: bool | Collection[str] = True,
+        stamp_only_taps: Collection[str] = (),
     ) -> None:
         from needle_cli.launcher import Launcher, graph_spec
 
@@ -312,10 +325,10 @@ class Rig:
         self._trigger_clients: dict[str, Any] = {}
         self.taps: dict[str, Tap] = {}
         if taps:
-            self._make_taps(None if taps is True else set(taps))
+            self._make_taps(None if taps is True else set(taps), set(stamp_only_taps))
 
     # --------------------------------------------------------------- topics
-    def _make_taps(self, only: set[str] | None = None) -> None:
+    def _make_taps(self, only: set[str] | None = None, stamp_only: Collection[str] = ()) -> None:
         """Tap the rig's topics (``only`` those, if given; the step ledger's two always).
 
         Every tap is a subscriber its publisher pays for and a callback in this process: a
@@ -345,7 +358,7 @@ class Rig:
             if unknown:
                 raise ValueError(f"taps: no such rig topic {sorted(unknown)} (known: {sorted(kinds)})")
             only |= {"/needle/step_pulses", "/needle/step_abort"}
-        self.taps = {topic: Tap(n, kind, topic, reliable=reliable, depth=depth)
+        self.taps = {topic: Tap(n, kind, topic, reliable=reliable, depth=depth, stamp_only=topic in stamp_only)
                      for topic, (kind, reliable, depth) in kinds.items() if only is None or topic in only}
         self.ledger = StepLedger(self.taps["/needle/step_pulses"], self.taps["/needle/step_abort"])
 
