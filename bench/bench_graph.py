@@ -276,7 +276,7 @@ def run() -> dict[str, Any]:
             # The observer taps only what is measured (and what retract() waits on): each tap is a
             # subscriber the nodes publish to and a callback in this process, on the same 2 cores.
             rig = Rig(graph, specs=specs, log_dir=Path(tmp) / "loop_logs", taps=LOOP_TAPS,
-                      stamp_only_taps=("/needle/joint_trajectory",))
+                      stamp_only_taps=("/needle/joint_trajectory", "/needle/tip_pose"))
             try:
                 rig.start()
                 # The loop at a rate this graph sustains, then (from rest again) at the 200 Hz asked for.
