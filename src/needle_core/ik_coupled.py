@@ -77,13 +77,16 @@ def _grid_heights(lengths: NDArray[np.float64], mechanism: CoupledMechanism,
     """Tip height over the first revolute joint (m) at every motor angle of ``grid``.
 
     With the mechanism's ``joint_angles_array`` (a BarMechanism has it) the whole grid is one
-    numpy evaluation: a correction's IK spent 1.2 ms of its 1.5 here, one angle at a time.
+    numpy evaluation. One angle at a time, a solve for the prototype took about 4.7 ms, nearly
+    all of it here; a closed-loop correction falls back to this solve when its Newton step
+    from the seed does not converge.
     """
     many = getattr(mechanism, "joint_angles_array", None)
     if many is None:
         return np.array([_coupled_tip(lengths, mechanism.joint_angles(float(p)))[1] for p in grid])
     theta = np.asarray(many(grid), dtype=np.float64)
-    return np.sum(lengths[1:] * np.sin(np.cumsum(theta, axis=1)), axis=1)
+    heights: NDArray[np.float64] = np.sum(lengths[1:] * np.sin(np.cumsum(theta, axis=1)), axis=1)
+    return heights
 
 
 def _y_roots(

@@ -155,10 +155,11 @@ class CoupledActuation:
     def ik(self, target_xy_m: ArrayLike, *, seed: F64 | None = None) -> F64:
         """Newton on the motor angle from ``seed``, checked; ``solve_ik_coupled`` otherwise.
 
-        ``solve_ik_coupled`` brackets every root on a grid of scalar mechanism
-        calls (about 8 ms); the tip height depends on the motor angle alone and
-        is monotonic inside the joint limits, so a warm Newton solve from the
-        current motor angle finds the same root in a few microseconds. Any
+        ``solve_ik_coupled`` brackets every root on a grid of the mechanism
+        (about 0.25 ms with the grid evaluated at once); the tip height depends
+        on the motor angle alone and is monotonic inside the joint limits, so a
+        warm Newton solve from the current motor angle finds the same root in
+        a few microseconds. Any
         failure (no convergence, a limit, a second root nearer zero) falls back
         to the full solver, which also gives the reason when there is none.
         """
