@@ -16,7 +16,7 @@ Figures (milliseconds), each with a baseline measured in the same run:
 * ``correction.p50_ms / p99_ms``: one closed-loop correction in-process, as
   the planner node computes it: ``InsertionController.step`` (5 ms replan
   period, a tip wandering 0.1 mm, as bench/bench_splice.py drives it) plus
-  ``hermite_to_msg`` of the correction (no publishing). ``step_p50_ms`` and
+  the bytes the node publishes for it (``hermite_to_cdr``; no publishing). ``step_p50_ms`` and
   ``msg_p50_ms`` split it. Baseline: ``correction.first_plan_*``, the
   controller's ``start`` (the first plan of the same 8 s insertion) plus its
   message; ``correction_over_first_plan`` is the ratio of the p50s.
@@ -44,6 +44,7 @@ for p in (ROOT / "src", ROOT / "tests", ROOT / "tests" / "integration", ROOT / "
         sys.path.insert(0, str(p))
 
 from needle_core.ik import solve_ik_coupled  # noqa: E402
+from needle_planner.trajectory_wire import hermite_to_cdr  # noqa: E402
 from needle_core.planning import STRATEGIES, Planner, PlannerConfig, PlanRequest  # noqa: E402
 
 __all__ = ["run"]
@@ -104,7 +105,8 @@ def _correction(corrections: int = 300) -> dict[str, Any]:
 
     def message(out: Any) -> Any:
         assert out.publish is not None
-        return cv.hermite_to_msg(names, out.publish.joints, stamp_ns=int(round(out.publish.t0_s * 1e9)))
+        return hermite_to_cdr(names, out.publish.joints, stamp_ns=int(round(out.publish.t0_s * 1e9)),
+                              frame_id=cv.FRAME_ID)
 
     def first_plan() -> None:
         message(controller().start(Observation(0.0, q0, 0.0, planner.tip_xy(q0), 0.0)))

@@ -2,7 +2,8 @@
 
 The planner's ``InsertionController`` runs a closed-loop 8 s insertion at a
 5 ms correction period against a tip that wanders 0.1 mm; every correction is
-converted to the JointTrajectory message the driver gets and submitted to a
+written as the bytes the planner publishes, read back as the driver reads
+them (``trajectory_from_cdr``, timed with the submit) and submitted to a
 ``DriverCore`` (sim backend, chunks dropped) that is streaming the running
 trajectory. Baseline, same process: the driver's submit of the first plan
 (at rest, the same length of trajectory). ``max_rate_hz`` = 1 / splice p50 is
@@ -34,7 +35,8 @@ def run(corrections: int = 300) -> dict[str, Any]:
     from needle_core.planning.closed_loop import ControllerConfig, InsertionController, Observation
     from needle_core.profiles import load_profile
     from needle_driver.backends import BackendOptions, make_backend
-    from needle_driver.conversions import start_from_msg, trajectory_from_msg
+    from needle_driver.trajectory_wire import trajectory_from_cdr
+    from needle_planner.trajectory_wire import hermite_to_cdr
     from needle_driver.core import DriverConfig, DriverCore
     from needle_planner import conversions as cv
 
@@ -57,9 +59,12 @@ def run(corrections: int = 300) -> dict[str, Any]:
 
         def submit(o: Any, now: float) -> tuple[float, bool]:
             assert o.publish is not None
-            msg = cv.hermite_to_msg(profile.joint_names, o.publish.joints, stamp_ns=int(round(o.publish.t0_s * 1e9)))
+            raw = hermite_to_cdr(profile.joint_names, o.publish.joints, stamp_ns=int(round(o.publish.t0_s * 1e9)),
+                                 frame_id=cv.FRAME_ID)
             t = time.perf_counter()
-            r = core.submit(trajectory_from_msg(msg), now_s=now, start_s=start_from_msg(msg))
+            got = trajectory_from_cdr(raw)
+            assert got is not None  # the planner's trajectories are of the regular shape
+            r = core.submit(got[0], now_s=now, start_s=got[1])
             return time.perf_counter() - t, r.accepted
 
         first, ok = submit(out, 0.0)
