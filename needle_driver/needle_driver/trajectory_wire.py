@@ -27,11 +27,14 @@ __all__ = ["trajectory_from_cdr", "WireError"]
 _CDR_LE = b"\x00\x01"  # encapsulation: plain CDR, little endian (what Fast DDS sends on this host)
 _U32 = struct.Struct("<I")
 _TIME = struct.Struct("<iI")
-_MAX_NAME_BYTES = 256
 
 
 class WireError(ValueError):
     """The bytes are no JointTrajectory (a short or inconsistent buffer)."""
+
+
+class _Irregular(Exception):
+    """Not of the shape read here: left to rclpy."""
 
 
 class _Reader:
@@ -53,7 +56,9 @@ class _Reader:
 
     def string(self, what: str) -> str:
         n = self.u32(what)
-        if n == 0 or n > _MAX_NAME_BYTES or self.off + n > len(self.buf):
+        if n == 0:
+            raise _Irregular(what)  # CDR counts the terminating NUL: rclpy decides what this is
+        if self.off + n > len(self.buf):
             raise WireError(f"{what}: a string of {n} bytes at byte {self.off} does not fit")
         raw = bytes(self.buf[self.off:self.off + n - 1])
         self.off += n
@@ -92,7 +97,13 @@ def trajectory_from_cdr(raw: bytes) -> tuple[JointTrajectoryData, float | None] 
     """
     if len(raw) < 12 or raw[:2] != _CDR_LE:
         return None
-    r = _Reader(memoryview(raw)[4:])
+    try:
+        return _read(_Reader(memoryview(raw)[4:]))
+    except _Irregular:
+        return None
+
+
+def _read(r: _Reader) -> tuple[JointTrajectoryData, float | None] | None:
     sec, nsec = _TIME.unpack_from(r.buf, 0)
     r.off = 8
     r.string("header.frame_id")
@@ -109,7 +120,7 @@ def trajectory_from_cdr(raw: bytes) -> tuple[JointTrajectoryData, float | None] 
     s1 = r.off
     counts1, rel1 = r.point_layout()
     size = r.off - s1
-    n_pos, n_vel, n_acc, n_eff = counts1
+    n_pos, n_vel, n_acc, _ = counts1  # efforts: not read (trajectory_from_msg ignores them too)
     # Point 0 may sit at another phase of the 8-byte alignment; from point 1 on, a size that is
     # a multiple of 8 puts every point at the same phase, so at one stride.
     if not (counts0 == counts1 and n_pos == n_vel == n_names and n_acc in (0, n_names)

@@ -14,6 +14,7 @@ from pathlib import Path
 from typing import Any
 
 import pytest
+from rclpy.serialization import serialize_message
 from diagnostic_msgs.msg import DiagnosticArray
 from lifecycle_msgs.msg import Transition
 from lifecycle_msgs.srv import ChangeState, GetState
@@ -443,7 +444,17 @@ def test_malformed_trajectories_rejected_node_alive_and_backend_failures(ros_gra
         got = rig.event("rejected", after=mark)
         assert case.matches(got), f"{case.name}: {got}"
         assert rig.driver.alive(), case.name
-    wait_for(lambda: rig.diag.get("driver", {}).get("trajectories_rejected") == str(len(malformed.CASES)),
+    # Bytes that are no JointTrajectory (a DDS writer that is not rclpy could send them): the
+    # driver reads its subscription raw, so they reach it; each is refused with the reason.
+    whole = serialize_message(malformed.valid())
+    raw_cases = [whole[:len(whole) // 2], b"\x00\x01\x00\x00" + bytes(range(7, 47))]
+    for raw in raw_cases:
+        mark = len(rig.events)
+        rig.traj_pub.publish(raw)
+        got = rig.event("rejected", after=mark)
+        assert got.startswith("rejected: malformed JointTrajectory ("), got
+        assert rig.driver.alive()
+    wait_for(lambda: rig.diag.get("driver", {}).get("trajectories_rejected") == str(len(malformed.CASES) + len(raw_cases)),
              timeout_s=5.0, what="every rejection counted")
     assert rig.pulses == []
     rig.publish(malformed.valid())

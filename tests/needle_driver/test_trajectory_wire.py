@@ -54,7 +54,7 @@ def test_a_regular_trajectory_reads_as_rclpy_deserialises_it(k: int, n: int) -> 
     _same(_msg(k, n, seed=k * 10 + n))
 
 
-@pytest.mark.parametrize("frame_id", ["", "w", "wor", "world", "a_longer_frame_name"])
+@pytest.mark.parametrize("frame_id", ["", "w", "wor", "world", "a_longer_frame_name", "f" * 300])
 @pytest.mark.parametrize("acc", [False, True])
 def test_every_alignment_of_the_points_and_accelerations_read_the_same(frame_id: str, acc: bool) -> None:
     # The frame id's length moves the points against the 8-byte alignment of their doubles.
