@@ -24,6 +24,9 @@ def test_out_of_range_names_parameter_and_limit() -> None:
     assert check_parameter("replan_period_s", "fast") == "replan_period_s: got 'fast', expected a number"
     assert check_parameter("mode", "auto") == "mode: got 'auto', expected one of open_loop, closed_loop"
     assert "default_strategy: got 'zigzag'" in check_parameter("default_strategy", "zigzag")
+    assert check_parameter("feedback_rate_hz", 0.5) == "feedback_rate_hz: 0.5 is below limit 1 by 0.5"
+    assert check_parameter("correction_deadband_m", -1e-6) == "correction_deadband_m: -1e-06 is below limit 0 by 1e-06"
+    assert check_parameter("correction_deadband_m", 0.0) is None
 
 
 def test_integer_parameter_range() -> None:

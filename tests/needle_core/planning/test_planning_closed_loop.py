@@ -336,3 +336,16 @@ def test_a_tip_that_keeps_drifting_ends_the_goal_at_its_planned_end_not_at_the_d
     assert o.duration_s <= 2 * cfg.splice_lead_s + 2.0 + cfg.min_correction_s + 2 * DT + 1e-9
     assert math.hypot(*(rig.true_tip(t) + np.array([0.0, 1e-4 * t]) - TARGET)) < cfg.goal_tolerance_m
     check_published(rig)
+
+
+def test_the_new_settings_are_validated_naming_the_field_and_the_limit() -> None:
+    from needle_core.errors import InputError
+    from needle_core.planning.closed_loop import validate_controller_config
+
+    for field, bad, limit in (("finish_fraction", 0.0, "> 0 and <= 1"), ("finish_fraction", 1.5, "> 0 and <= 1"),
+                              ("correction_deadband_m", -1e-6, ">= 0 m"),
+                              ("correction_deadband_m", float("nan"), ">= 0 m")):
+        with pytest.raises(InputError) as e:
+            validate_controller_config(ControllerConfig(closed_loop=True, **{field: bad}))
+        assert field in str(e.value) and limit in str(e.value)
+    validate_controller_config(ControllerConfig(closed_loop=True, correction_deadband_m=0.0, finish_fraction=1.0))
