@@ -22,6 +22,7 @@ from std_msgs.msg import Header
 from needle_core.chunking import is_link_probe_msg
 from needle_core.errors import NeedleError
 from needle_core.heap import freeze_startup_heap
+from needle_core.stop_signal import quiet_sigint
 from needle_core.motor_sim import HardwareModel
 from needle_core.profiles import load_profile
 from needle_interfaces.msg import StageLoad, StepPulseTrain
@@ -246,6 +247,7 @@ class HardwareSimNode(Node):
 
 
 def main(args: list[str] | None = None) -> None:
+    quiet_sigint()  # a Ctrl-C stops the node through rclpy's handler only (needle_core.stop_signal)
     rclpy.init(args=args)
     node = None
     try:

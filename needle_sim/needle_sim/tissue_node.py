@@ -23,6 +23,7 @@ from sensor_msgs.msg import JointState
 
 from needle_core.errors import ConfigError, InputError, NeedleError
 from needle_core.heap import freeze_startup_heap
+from needle_core.stop_signal import quiet_sigint
 from needle_core.tissue.runner import PARAMETER_RANGES, TissueNodeConfig, TissueRunner
 from needle_interfaces.msg import StageLoad, TissueState
 
@@ -183,6 +184,7 @@ class TissueSimNode(Node):
 
 
 def main(args: list[str] | None = None) -> None:
+    quiet_sigint()  # a Ctrl-C stops the node through rclpy's handler only (needle_core.stop_signal)
     rclpy.init(args=args)
     node = None
     code = 0
