@@ -298,10 +298,13 @@ class Launcher:
             return (lambda: bool(srv.service_is_ready())), (lambda: client.node.destroy_client(srv))
         if kind == "action":
             from needle_interfaces.action import Insert
-            from rclpy.action import ActionClient
 
-            ac = ActionClient(client.node, Insert, arg)
-            return (lambda: bool(ac.server_is_ready())), ac.destroy
+            # The action's goal service, as a plain client: rclpy's ActionClient joins the node's
+            # waitables before it has its lock, and the client's executor, spinning meanwhile,
+            # can read it half-made ("'ActionClient' object has no attribute '_lock'", which
+            # ended the launcher client's spin thread once in make soak).
+            goals = client.node.create_client(Insert.Impl.SendGoalService, f"{arg}/_action/send_goal")
+            return (lambda: bool(goals.service_is_ready())), (lambda: client.node.destroy_client(goals))
         if kind == "topic":
             latest = client.latest(arg)
             return (lambda: latest.count > 0), (lambda: client.node.destroy_subscription(latest.subscription))

@@ -105,10 +105,11 @@ def insert(
     planner's stop and returns its (cancelled) result.
     """
     from needle_interfaces.action import Insert
-    from rclpy.action import ActionClient
+
+    from .rosclient import action_client
 
     tissue: Latest = client.latest("/needle/tissue_state")
-    ac = ActionClient(client.node, Insert, "/needle/insert")
+    ac = action_client(client.node, Insert, "/needle/insert")
     wait_until(ac.server_is_ready, timeout_s=15.0, what="the /needle/insert action server")
     # This side sees the server first; a goal sent before the server has matched this new
     # client is dropped (and a goal is not idempotent, so it is not sent twice): settle first.

@@ -63,6 +63,24 @@ def import_type(name: str) -> Any:
     return getattr(importlib.import_module(f"{pkg}.{kind}"), cls)
 
 
+def action_client(node: Any, action_type: Any, name: str) -> Any:
+    """An rclpy ActionClient that is safe to create on a node another thread spins.
+
+    rclpy's ``ActionClient.__init__`` adds itself to the node's waitables before it creates
+    its lock, and an executor spinning the node meanwhile reads that lock at once
+    ("'ActionClient' object has no attribute '_lock'"): the exception ends the spin thread
+    and nothing more is received (seen once in ``make soak``). The lock is made first here.
+    """
+    from rclpy.action import ActionClient
+
+    class _LockedFirst(ActionClient):  # type: ignore[misc]
+        def __init__(self, *args: Any, **kwargs: Any) -> None:
+            self._lock = threading.Lock()
+            super().__init__(*args, **kwargs)
+
+    return _LockedFirst(node, action_type, name)
+
+
 class RigClient:
     """An rclpy node in its own context, spun in a background thread."""
 

@@ -471,10 +471,10 @@ class Rig:
     # --------------------------------------------------------------- operations
     def action_client(self) -> Any:
         if self._action_client is None:
+            from needle_cli.rosclient import action_client
             from needle_interfaces.action import Insert
-            from rclpy.action import ActionClient
 
-            self._action_client = ActionClient(self.node, Insert, "/needle/insert")
+            self._action_client = action_client(self.node, Insert, "/needle/insert")
         _matched_and_settled(self._action_client, self._action_client.server_is_ready,
                              what="the /needle/insert action server", timeout_s=20.0)
         return self._action_client
