@@ -50,41 +50,36 @@ def hermite_to_cdr(names: Sequence[str], traj: HermiteTrajectory, *, stamp_ns: i
     # Per point: positions (length, then 8-aligned doubles), velocities likewise, two empty
     # sequences, time_from_start. Point 0 may start at either 4-byte phase of 8; the size of
     # a point is then a multiple of 8, so from point 1 on the layout repeats at one stride.
-    offsets = []
+    # A HermiteTrajectory has at least two knots: points 0 and 1 are laid out here, the rest
+    # repeat point 1's layout.
     off = len(head)
-    for _ in range(min(k, 2)):
-        start = off
-        fields = []
+    fields: list[list[int]] = []
+    starts: list[int] = []
+    for _ in range(2):
+        starts.append(off)
+        at_point = []
         for _seq in range(2):
             off += _pad(off, 4)
-            fields.append(off)
+            at_point.append(off - starts[-1])
             off += 4
             off += _pad(off, 8)
-            fields.append(off)
+            at_point.append(off - starts[-1])
             off += 8 * n
         off += _pad(off, 4)
         off += 8  # accelerations and effort: two zero lengths
-        fields.append(off)
+        at_point.append(off - starts[-1])
         off += 8  # time_from_start
-        offsets.append((start, fields))
-    starts = [offsets[0][0]]
-    rel = [f - offsets[0][0] for f in offsets[0][1]]
-    if k > 1:
-        s1, f1 = offsets[1]
-        size = off - s1
-        assert size % 8 == 0
-        starts_1 = s1 + size * np.arange(k - 1, dtype=np.int64)
-        rel1 = [f - s1 for f in f1]
-        total = s1 + size * (k - 1)
-    else:
-        total = off
+        fields.append(at_point)
+    size = off - starts[1]
+    assert size % 8 == 0
+    later = starts[1] + size * np.arange(k - 1, dtype=np.int64)
+    total = starts[1] + size * (k - 1)
     buf = np.zeros(total + _pad(total, 8), dtype=np.uint8)
     buf[:len(head)] = np.frombuffer(bytes(head), dtype=np.uint8)
     u32, i32, f64 = buf.view("<u4"), buf.view("<i4"), buf.view("<f8")
 
     def at(field: int) -> np.ndarray:
-        first = np.asarray([starts[0] + rel[field]], dtype=np.int64)
-        return first if k == 1 else np.concatenate((first, starts_1 + rel1[field]))
+        return np.concatenate(([starts[0] + fields[0][field]], later + fields[1][field]))
 
     cols = np.arange(n)
     u32[at(0) // 4] = n

@@ -8,6 +8,7 @@ work without a ROS graph.
 
 from __future__ import annotations
 
+import functools
 import os
 import threading
 import time
@@ -71,14 +72,19 @@ def action_client(node: Any, action_type: Any, name: str) -> Any:
     ("'ActionClient' object has no attribute '_lock'"): the exception ends the spin thread
     and nothing more is received (seen once in ``make soak``). The lock is made first here.
     """
+    return _locked_first_class()(node, action_type, name)
+
+
+@functools.cache
+def _locked_first_class() -> Any:
     from rclpy.action import ActionClient
 
-    class _LockedFirst(ActionClient):  # type: ignore[misc]
+    class LockedFirstActionClient(ActionClient):  # type: ignore[misc]
         def __init__(self, *args: Any, **kwargs: Any) -> None:
             self._lock = threading.Lock()
             super().__init__(*args, **kwargs)
 
-    return _LockedFirst(node, action_type, name)
+    return LockedFirstActionClient
 
 
 class RigClient:
