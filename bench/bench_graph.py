@@ -158,8 +158,8 @@ def _closed_loop(rig: Any) -> dict[str, Any]:
 
     poses = rig.taps["/needle/tip_pose"].since(t0)
     trajs = rig.taps["/needle/joint_trajectory"].since(t0)[1:]  # the first is the plan, not a correction
-    pose_t = [(t, stamp_s(m.header.stamp)) for t, m in poses]
-    e2e, decision = [], []
+    pose_t = [(t, stamp_s(m.header.stamp), m.published_s) for t, m in poses]
+    e2e, e2e_pub, decision = [], [], []
     j = 0
     for t_arr, m in trajs:
         t_dec = stamp_s(m.header.stamp) - splice_lead_s
@@ -167,6 +167,7 @@ def _closed_loop(rig: Any) -> dict[str, Any]:
             j += 1
         if pose_t and pose_t[j][0] <= t_dec:
             e2e.append(t_arr - pose_t[j][1])
+            e2e_pub.append(t_arr - pose_t[j][2])
             decision.append(t_arr - t_dec)
     span = (trajs[-1][0] - trajs[0][0]) if len(trajs) > 1 else math.nan
     fb = [t for t, _ in run.feedback]
@@ -182,6 +183,8 @@ def _closed_loop(rig: Any) -> dict[str, Any]:
         "tip_pose_rate_hz": len(poses) / wall,
         "e2e_p50_ms": 1000 * _pct(e2e, 50),
         "e2e_p99_ms": 1000 * _pct(e2e, 99),
+        "e2e_from_publish_p50_ms": 1000 * _pct(e2e_pub, 50),
+        "e2e_from_publish_p99_ms": 1000 * _pct(e2e_pub, 99),
         "decision_p50_ms": 1000 * _pct(decision, 50),
         "decision_p99_ms": 1000 * _pct(decision, 99),
         "cpu_share": {n: round(v, 3) for n, v in cpu.items()},
@@ -276,7 +279,7 @@ def run() -> dict[str, Any]:
             # The observer taps only what is measured (and what retract() waits on): each tap is a
             # subscriber the nodes publish to and a callback in this process, on the same 2 cores.
             rig = Rig(graph, specs=specs, log_dir=Path(tmp) / "loop_logs", taps=LOOP_TAPS,
-                      stamp_only_taps=("/needle/joint_trajectory", "/needle/tip_pose"))
+                      stamp_only_taps=("/needle/joint_trajectory", "/needle/tip_pose"), own_tap_node=True)
             try:
                 rig.start()
                 # The loop at a rate this graph sustains, then (from rest again) at the 200 Hz asked for.

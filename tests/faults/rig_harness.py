@@ -20,6 +20,7 @@ All waiting is on conditions with deadlines (``rosutil.wait_for``).
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import functools
 import math
@@ -177,8 +178,10 @@ class Tap:
     def _put_stamp(self, raw: bytes, info: Any) -> None:
         # A header first: after the 4-byte CDR encapsulation, int32 sec and uint32 nanosec.
         sec, nanosec = struct.unpack_from("<iI", raw, 4)
+        source_ns = info.get("source_timestamp") if isinstance(info, dict) else None
         self._put(types.SimpleNamespace(header=types.SimpleNamespace(
-            stamp=types.SimpleNamespace(sec=sec, nanosec=nanosec))), info)
+            stamp=types.SimpleNamespace(sec=sec, nanosec=nanosec)),
+            published_s=source_ns * 1e-9 if source_ns else math.nan), info)
 
     def _put(self, msg: Any, info: Any) -> None:
         received_ns = info.get("received_timestamp") if isinstance(info, dict) else None
@@ -289,6 +292,26 @@ class GoalRun:
         return self.result()
 
 
+def _spin_apart(ros_graph: RosGraph, name: str) -> tuple[Any, Any, threading.Thread]:
+    """A node in ``ros_graph``'s context (no parameter services) spun by its own
+    single-threaded executor in a daemon thread: (node, executor, thread)."""
+    import rclpy
+    from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+
+    context = ros_graph.node.context
+    node = rclpy.create_node(name, context=context, start_parameter_services=False)
+    executor = SingleThreadedExecutor(context=context)
+    executor.add_node(node)
+
+    def spin() -> None:
+        with contextlib.suppress(ExternalShutdownException):
+            executor.spin()
+
+    thread = threading.Thread(target=spin, name=name, daemon=True)
+    thread.start()
+    return node, executor, thread
+
+
 # ----------------------------------------------------------------------------- the rig
 class Rig:
     """The rig's graph, started by the Launcher on ``ros_graph``'s private domain.
@@ -308,7 +331,11 @@ class Rig:
         ready_timeout_s: float = 40.0,
         taps: bool | Collection[str] = True,
         stamp_only_taps: Collection[str] = (),
+        own_tap_node: bool = False,
     ) -> None:
+        """``own_tap_node``: the taps on a node of their own, spun by its own executor thread
+        (a benchmark's observer: rclpy's Python executor rebuilds its wait set from every entity
+        of its node at each message, and the graph's node has many)."""
         from needle_cli.launcher import Launcher, graph_spec
 
         self.graph = ros_graph
@@ -324,6 +351,9 @@ class Rig:
         self._action_client: Any = None
         self._trigger_clients: dict[str, Any] = {}
         self.taps: dict[str, Tap] = {}
+        self._tap_spinner: tuple[Any, Any, threading.Thread] | None = None
+        if own_tap_node:
+            self._tap_spinner = _spin_apart(ros_graph, f"taps_{os.getpid()}")
         if taps:
             self._make_taps(None if taps is True else set(taps), set(stamp_only_taps))
 
@@ -341,7 +371,7 @@ class Rig:
         from std_msgs.msg import Header, String
         from trajectory_msgs.msg import JointTrajectory
 
-        n = self.node
+        n = self.node if self._tap_spinner is None else self._tap_spinner[0]
         kinds: dict[str, tuple[Any, bool, int]] = {
             "/needle/step_pulses": (StepPulseTrain, True, 5000),
             "/needle/step_abort": (Header, True, 2000),
@@ -390,6 +420,12 @@ class Rig:
         if self._monitor_thread is not None:
             self._monitor_thread.join(timeout=2.0)
         self.launcher.shutdown()
+        if self._tap_spinner is not None:
+            node, executor, thread = self._tap_spinner
+            self._tap_spinner = None
+            executor.shutdown(timeout_sec=2.0)
+            node.destroy_node()
+            thread.join(timeout=2.0)
 
     def __enter__(self) -> "Rig":
         return self.start()

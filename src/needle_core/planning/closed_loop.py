@@ -192,6 +192,7 @@ class InsertionController:
         self._deadline_s = math.inf
         self._goal_end_s = math.inf  # the plan's own end: corrections past it only to reach the tolerance
         self._next_replan_s = -math.inf  # when the next correction falls due (s)
+        self._corrected_from_s = -math.inf  # the stamp of the tip pose the last correction used
         self._hold_since: float | None = None
         self._left_at_hold_s = 0.0
         self._pending: PlannedTrajectory | None = None
@@ -382,19 +383,33 @@ class InsertionController:
         tip, _, _ = self._tip(obs)
         return float(np.hypot(*(tip - self.target))) > self._finish_error_m()
 
+    def _new_pose(self, obs: Observation) -> bool:
+        """The tip pose is not one a correction was computed from before.
+
+        The same pose gives the same aim: re-planning from it spends the planner's and the
+        driver's time on nothing (with ``correction_deadband_m`` 0 it was published again, as
+        a correction whose latency is the pose's age). A due correction waits for the next
+        pose and is computed when it comes; a pose that stops coming is the stale-pose
+        rule's. An observation without a tip stamp counts as new.
+        """
+        return obs.tip_t_s is None or obs.tip_t_s > self._corrected_from_s
+
     def _replan_taken(self, t_s: float) -> None:
         """A correction is computed at ``t_s``: the next falls due one period after this one fell due.
 
         A fixed grid, as a controller manager's update loop keeps: counting the period from
         the moment a correction is computed would lose, at every correction, the time from
         its due instant to the pose that arrived after it (up to a pose interval, plus the
-        wait for the CPU), so 200 Hz asked of 500 Hz poses ran at most at 167 Hz. When the
-        grid has fallen more than a period behind (a stall), it restarts half a period from
-        now: no burst of corrections to catch up.
+        wait for the CPU), so 200 Hz asked of 500 Hz poses ran at most at 167 Hz. Poses come
+        unevenly: one that arrives after the next grid instant keeps the grid (the next pose
+        then corrects at once; a period never holds more than two corrections). Restarting
+        there instead lost a period at every long gap: 250 Hz poses, every other one 2 ms
+        late, kept 125 of 200 corrections a second. Fallen more than a period behind (a
+        stall), the grid restarts half a period from now: no burst to catch up.
         """
         period = self.config.replan_period_s
         nxt = self._next_replan_s + period
-        self._next_replan_s = nxt if nxt > t_s else t_s + period / 2
+        self._next_replan_s = nxt if nxt > t_s - period else t_s + period / 2
 
     def step(self, obs: Observation) -> StepOutput:
         """Advance one control tick."""
@@ -430,10 +445,14 @@ class InsertionController:
             self.phase = Phase.INSERTING
             resumed = self._retarget(obs, force=True)
             self._next_replan_s = obs.t_s + cfg.replan_period_s
+            if obs.tip_t_s is not None:
+                self._corrected_from_s = obs.tip_t_s
             return StepOutput(resumed, self._feedback(obs), None)
         pub: Published | None = None
-        if cfg.closed_loop and obs.t_s >= self._next_replan_s and self._may_correct(obs):
+        if cfg.closed_loop and obs.t_s >= self._next_replan_s and self._new_pose(obs) and self._may_correct(obs):
             self._replan_taken(obs.t_s)
+            if obs.tip_t_s is not None:
+                self._corrected_from_s = obs.tip_t_s
             pub = self._retarget(obs, force=False)
         if obs.t_s >= self._deadline_s:
             return self._at_end(obs, force_late=True)

@@ -280,15 +280,17 @@ def test_the_hard_end_moves_by_the_time_held() -> None:
     check_published(rig)
 
 
-def _corrections_at(pose_dt_s: float, period_s: float, *, span_s: float = 1.0, stall=None) -> list[float]:
-    """Times at which a controller stepped on every tip pose (every ``pose_dt_s``) computes a correction."""
+def _corrections_at(pose_dt_s: float, period_s: float, *, span_s: float = 1.0, stall=None,
+                    jitter_s=None) -> list[float]:
+    """Times at which a controller stepped on every tip pose (every ``pose_dt_s``, each late by
+    ``jitter_s(k)`` if given) computes a correction."""
     ctrl = InsertionController(planner=PROTO, target_xy_m=TARGET, duration_s=2.0, strategy="",
                                config=ControllerConfig(closed_loop=True, replan_period_s=period_s))
     rig = IdealRig(PROTO.profile.geometry.lengths_m, PROTO.home_q(), offset_m=(0.0, 0.0))
     ctrl.start(rig.observe(0.0))
     taken = []
     for k in range(1, int(round(span_s / pose_dt_s)) + 1):
-        t = k * pose_dt_s
+        t = k * pose_dt_s + (jitter_s(k) if jitter_s is not None else 0.0)
         if stall is not None and stall[0] < t < stall[1]:
             continue  # no pose arrives (the machine stalled)
         if ctrl.correction_due(t):
@@ -309,6 +311,17 @@ def test_corrections_fall_due_on_a_fixed_grid_so_the_rate_asked_is_kept() -> Non
     assert len(taken) > 0.998 / 0.006 + 30
 
 
+def test_poses_that_arrive_unevenly_keep_the_rate_asked() -> None:
+    # 250 Hz poses for a 200 Hz loop, every other one 2 ms late (a busy machine delivers them
+    # so): the gaps alternate 6 and 2 ms, longer than the period half the time. Restarting the
+    # grid whenever a pose came after the next grid instant kept 125 of the 200 asked; a pose
+    # up to a period late keeps the grid, so every period gets its correction.
+    taken = _corrections_at(0.004, 0.005, span_s=1.0, jitter_s=lambda k: 0.002 if k % 2 == 0 else 0.0)
+    assert len(taken) >= 199
+    # Never more than two in one period (the one that was late and the one on time).
+    assert all(c - a >= 0.005 - 1e-12 for a, c in zip(taken, taken[2:]))
+
+
 def test_after_a_stall_the_grid_restarts_without_a_burst() -> None:
     # No pose for 50 ms (10 periods): the first pose after it corrects, and the next correction
     # comes no sooner than half a period later, not once per missed period.
@@ -316,6 +329,28 @@ def test_after_a_stall_the_grid_restarts_without_a_burst() -> None:
     after = [t for t in taken if t > 0.1]
     assert after[0] == pytest.approx(0.101)
     assert all(b - a >= 0.0025 - 1e-12 for a, b in zip(taken, taken[1:]))
+
+
+def test_a_due_correction_waits_for_a_pose_it_has_not_corrected_from() -> None:
+    # Ticks every 20 ms, a correction due at every one (deadband 0), a tip pose only every 70 ms
+    # (the tracker is slower than the loop). The same pose gives the same aim: a correction
+    # from it again is work for nothing, so each pose is corrected from once.
+    def every_70ms(t: float, rig: IdealRig):
+        t_pose = math.floor(t / 0.07 + 1e-9) * 0.07
+        return rig.true_tip(t_pose), t_pose
+
+    rig, outs, t = _run_with_tip(every_70ms, replan_period_s=DT, correction_deadband_m=0.0)
+    o = outs[-1].outcome
+    assert o is not None and o.success, o.message
+    ticks = [k * DT for k in range(len(outs))]
+    corrected = [tk for tk, out in zip(ticks, outs) if out.publish is not None and out.publish.reason == "correction"]
+    poses = {round(math.floor(tk / 0.07 + 1e-9) * 0.07, 9) for tk in corrected}
+    # One correction per pose, at the first tick that sees it (the next tick after a pose is
+    # at most DT later), and many of them: the loop still closes.
+    assert len(corrected) == len(poses) > 20
+    for tk in corrected:
+        assert tk - math.floor(tk / 0.07 + 1e-9) * 0.07 < DT + 1e-9
+    check_published(rig)
 
 
 def test_a_tip_that_keeps_drifting_ends_the_goal_at_its_planned_end_not_at_the_deadline() -> None:
