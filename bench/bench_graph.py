@@ -20,10 +20,15 @@ closed loop
     here (a subscriber beside the driver's, on the same host), the latency
     from the tip pose it was computed from (the newest tip pose received
     before the planner's decision instant ``header.stamp - splice_lead_s``)
-    to its arrival: ``e2e`` = arrival - tip-pose stamp; ``decision`` =
-    arrival - decision instant. Arrivals are the middleware's reception
-    stamps in this process, not when its own executor ran the callback. p50/p99 (ms), the ratio of e2e p50 to the
-    floor's p50, and the correction rate sustained vs the one configured.
+    to its arrival: ``e2e`` = arrival - the tip pose's publication (its DDS
+    source timestamp: the issue's "from a tip pose published by tissue_sim");
+    ``e2e_from_stamp`` = arrival - the tip pose's stamp (the joint state it
+    was computed from: it adds the hardware_sim -> tissue_sim hop and the
+    tissue step; the figure of earlier rounds); ``decision`` = arrival -
+    decision instant. Arrivals are the middleware's reception stamps in this
+    process, not when its own executor ran the callback. p50/p99 (ms), the
+    ratio of e2e p50 to the floor's p50, and the correction rate sustained vs
+    the one configured.
 real-time factor
     The graph on ``use_sim_time`` driven by tests/faults/peers/sim_clock.py:
     one open-loop insertion at clock speed 1 and one at speed 2 (sim s per
@@ -60,9 +65,9 @@ TARGET = (0.235, 0.002)
 
 
 def _pct(values: list[float], q: float) -> float:
-    if not values:
+    s = sorted(v for v in values if not math.isnan(v))
+    if not s:
         return math.nan
-    s = sorted(values)
     k = min(len(s) - 1, max(0, int(math.ceil(q / 100.0 * len(s))) - 1))
     return s[k]
 
@@ -159,15 +164,15 @@ def _closed_loop(rig: Any) -> dict[str, Any]:
     poses = rig.taps["/needle/tip_pose"].since(t0)
     trajs = rig.taps["/needle/joint_trajectory"].since(t0)[1:]  # the first is the plan, not a correction
     pose_t = [(t, stamp_s(m.header.stamp), m.published_s) for t, m in poses]
-    e2e, e2e_pub, decision = [], [], []
+    e2e, e2e_stamp, decision = [], [], []
     j = 0
     for t_arr, m in trajs:
         t_dec = stamp_s(m.header.stamp) - splice_lead_s
         while j + 1 < len(pose_t) and pose_t[j + 1][0] <= t_dec:
             j += 1
         if pose_t and pose_t[j][0] <= t_dec:
-            e2e.append(t_arr - pose_t[j][1])
-            e2e_pub.append(t_arr - pose_t[j][2])
+            e2e.append(t_arr - pose_t[j][2])
+            e2e_stamp.append(t_arr - pose_t[j][1])
             decision.append(t_arr - t_dec)
     span = (trajs[-1][0] - trajs[0][0]) if len(trajs) > 1 else math.nan
     fb = [t for t, _ in run.feedback]
@@ -183,8 +188,8 @@ def _closed_loop(rig: Any) -> dict[str, Any]:
         "tip_pose_rate_hz": len(poses) / wall,
         "e2e_p50_ms": 1000 * _pct(e2e, 50),
         "e2e_p99_ms": 1000 * _pct(e2e, 99),
-        "e2e_from_publish_p50_ms": 1000 * _pct(e2e_pub, 50),
-        "e2e_from_publish_p99_ms": 1000 * _pct(e2e_pub, 99),
+        "e2e_from_stamp_p50_ms": 1000 * _pct(e2e_stamp, 50),
+        "e2e_from_stamp_p99_ms": 1000 * _pct(e2e_stamp, 99),
         "decision_p50_ms": 1000 * _pct(decision, 50),
         "decision_p99_ms": 1000 * _pct(decision, 99),
         "cpu_share": {n: round(v, 3) for n, v in cpu.items()},

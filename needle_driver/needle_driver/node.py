@@ -48,6 +48,7 @@ from .conversions import (
 )
 from .core import LIMIT_POLICIES, DriverConfig, DriverCore
 from .link import StepLink
+from .supersede import Queued, superseded
 from .trajectory_wire import trajectory_from_cdr
 
 __all__ = ["DriverNode", "main", "PARAMETERS", "check_parameter", "TRAJECTORY_TOPIC"]
@@ -57,6 +58,7 @@ LINK_TOPIC = "/needle/step_link"
 STREAM_PERIOD_S = 0.01
 DIAGNOSTICS_PERIOD_S = 1.0
 CLOCK_CHECK_PERIOD_S = 0.05  # steady time between checks of the ROS clock
+MAX_TRAJECTORIES_READ = 64  # trajectories read at once from the queue (needle_driver.supersede)
 SPLICE_NOTE_PERIOD_S = 0.1  # accepted splices reach the log and /diagnostics at most this often (s)
 
 _F = TypeVar("_F", bound=Callable[..., Any])
@@ -223,6 +225,7 @@ class DriverNode(LifecycleNode):
         self._last_trajectory_id = 0
         self._config: DriverConfig | None = None
         self._entities: list[Any] = []
+        self._trajectories: Subscription | None = None
         self._alive_writers: int | None = None
         self._lease_watch: Subscription | None = None  # on the safety node (see on_configure)
         self._splice_logged_s = -math.inf  # when an accepted splice was last logged (steady s)
@@ -379,8 +382,9 @@ class DriverNode(LifecycleNode):
                 JointTrajectory, TRAJECTORY_TOPIC, lambda _raw: None, qos, raw=True,
                 event_callbacks=SubscriptionEventCallbacks(liveliness=self._on_liveliness))
         # Raw: the bytes are read by needle_driver.trajectory_wire (no Python object per point).
-        self._entities.append(self.create_subscription(JointTrajectory, TRAJECTORY_TOPIC, self._on_trajectory, qos,
-                                                       raw=True))
+        self._trajectories = self.create_subscription(JointTrajectory, TRAJECTORY_TOPIC, self._on_trajectory, qos,
+                                                      raw=True)
+        self._entities.append(self._trajectories)
         self._event(f"configured: profile {profile.name}, backend {config.backend}, policy {config.limit_policy}, "
                     f"soft limits {core.limits_steps} steps")
         return TransitionCallbackReturn.SUCCESS
@@ -447,6 +451,7 @@ class DriverNode(LifecycleNode):
             else:
                 self.destroy_publisher(e)
         self._entities = []
+        self._trajectories = None
         for sub in (self._lease_watch, self._link_answers):
             if sub is not None:
                 self.safety.destroy_subscription(sub)
@@ -474,7 +479,32 @@ class DriverNode(LifecycleNode):
             self._event(e, level="warning" if "past the cut" in e else "info")
 
     def _on_trajectory(self, raw: bytes, info: Any) -> None:
-        # The conversion reads only the message: it runs before the core lock is taken.
+        # What else is queued is read now too: while the motors run, a newer correction from
+        # the same source replaces an older one unread (needle_driver.supersede).
+        batch = [(raw, info)]
+        sub = self._trajectories
+        while sub is not None and len(batch) < MAX_TRAJECTORIES_READ:
+            with sub.handle:
+                got = sub.handle.take_message(sub.msg_type, sub.raw)
+            if got is None:
+                break
+            batch.append(got)
+        reads = [self._read_trajectory(r, i) for r, i in batch]
+        core = self.core
+        running = core is not None and not core.at_rest(self._now_s())
+        drop = superseded([Queued(not isinstance(t, str), s is not None, snd) for t, s, snd in reads],
+                          running=running)
+        unread: dict[bytes, int] = {}
+        for (traj, start_s, sender), replaced in zip(reads, drop):
+            if replaced:
+                unread[sender] = unread.get(sender, 0) + 1
+                continue
+            n = unread.pop(sender, 0)
+            note = f" ({n} older correction(s) from the same source replaced unread)" if n else ""
+            self._take_trajectory(traj, start_s, sender, note)
+
+    def _read_trajectory(self, raw: bytes, info: Any) -> tuple[JointTrajectoryData | str, float | None, bytes]:
+        """(the trajectory or why it was refused, its splice stamp, the publisher's GID)."""
         start_s: float | None = None
         try:
             got = trajectory_from_cdr(raw)
@@ -487,6 +517,11 @@ class DriverNode(LifecycleNode):
             traj = f"rejected: malformed JointTrajectory ({exc})"
         gid = info.get("publisher_gid") if isinstance(info, dict) else None
         sender = bytes(gid["data"])[:16] if isinstance(gid, dict) and "data" in gid else b""
+        return traj, start_s, sender
+
+    def _take_trajectory(self, traj: JointTrajectoryData | str, start_s: float | None, sender: bytes,
+                         note: str = "") -> None:
+        # The conversion read only the message: it ran before the core lock is taken.
         core = self.core
         if core is not None and not isinstance(traj, str) and core.at_rest(self._now_s()):
             # Before a motion from rest, hardware_sim must have answered a link probe (see
@@ -495,7 +530,7 @@ class DriverNode(LifecycleNode):
             problem = core.backend.confirm_link()
             if problem:
                 traj = f"rejected: {problem}"
-        self._submit(traj, start_s, sender)
+        self._submit(traj, start_s, sender, note)
 
     def _on_pulses_matched(self, info: Any, link: StepLink | None) -> None:
         if link is not None and info.current_count_change > 0:
@@ -555,7 +590,8 @@ class DriverNode(LifecycleNode):
             self._event(e, level="warning")
 
     @_locked
-    def _submit(self, traj: JointTrajectoryData | str, start_s: float | None, sender: bytes = b"") -> None:
+    def _submit(self, traj: JointTrajectoryData | str, start_s: float | None, sender: bytes = b"",
+                note: str = "") -> None:
         core = self.core
         if core is None:
             return
@@ -577,7 +613,7 @@ class DriverNode(LifecycleNode):
             self._watch_source(sender)
         # A closed loop splices up to hundreds of times a second: each one is on
         # /needle/driver_events, but the log and /diagnostics get at most SPLICE_NOTE_PERIOD_S of them.
-        self._event(result.message, level="splice" if spliced else "info" if result.accepted else "warning")
+        self._event(result.message + note, level="splice" if spliced else "info" if result.accepted else "warning")
         if not spliced or time.monotonic() - self._last_diagnostics_s >= SPLICE_NOTE_PERIOD_S:
             self._publish_diagnostics()
 

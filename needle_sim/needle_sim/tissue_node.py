@@ -18,6 +18,7 @@ from rcl_interfaces.msg import (
 )
 from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
 from rclpy.executors import ExternalShutdownException
+from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
@@ -191,7 +192,14 @@ def main(args: list[str] | None = None) -> None:
     try:
         node = TissueSimNode()
         freeze_startup_heap()  # full collector passes then skip start-up's objects (needle_core.heap)
-        rclpy.spin(node)
+        # rclpy's C++ events executor: a joint state costs this node about a fifth less CPU
+        # than on the Python executor, which rebuilds its wait set at every message. Its
+        # spin() without a timeout busy-waits (Kilted wheels), so it spins in bounded waits.
+        # No callback of this node takes the message info (the events executor fails those).
+        executor = EventsExecutor()
+        executor.add_node(node)
+        while executor.context.ok():
+            executor.spin_once(timeout_sec=0.5)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except (NeedleError, InvalidParameterValueException, InvalidParameterTypeException) as exc:

@@ -13,6 +13,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import pytest
 from rclpy.serialization import serialize_message
 from diagnostic_msgs.msg import DiagnosticArray
@@ -416,6 +417,43 @@ def test_with_sim_time_driver_and_hardware_follow_the_clock(ros_graph: RosGraph)
     assert starts and all(1000.0 < t < 2000.0 for t in starts)
     wait_for(lambda: rig.diag.get("hardware_sim", {}).get("stage.executed") == "300", timeout_s=10.0,
              what="hardware diagnostics after the run")
+    assert rig.diag["hardware_sim"]["violations.total"] == "0"
+
+
+def test_a_burst_of_splices_runs_the_newest_and_answers_or_counts_every_one(ros_graph: RosGraph) -> None:
+    # A closed loop that the driver falls behind: eight corrections, all splicing at the same
+    # instant, published at once. Each alone is valid; they end 0.1 mm apart. Whether the
+    # driver reads them one by one or finds several queued (needle_driver.supersede), the
+    # motors end where the newest one ends, and every one is answered or counted as replaced.
+    import re
+
+    from needle_core.trajectory import HermiteTrajectory
+
+    rig = Rig(ros_graph)
+    names, t, pos, vel = malformed.insertion(depth_m=0.003, duration_s=3.0, n=11)
+    rig.publish(malformed.to_msg(names, t, pos, vel))
+    first = rig.event("accepted trajectory 1")
+    t0 = float(re.search(r"from t = ([0-9.]+) s", first).group(1))
+    at = t0 + 1.2
+    s = HermiteTrajectory(t, pos, vel).sample(np.array([at - t0]))
+    assert s.qd[0][0] > 0.0  # moving at the splice
+    mark = len(rig.events)
+    n = 8
+    for k in range(n):
+        end = s.q[0].copy()
+        end[0] = 0.003 + 0.0001 * (k + 1)
+        msg = malformed.to_msg(names, np.array([0.0, 2.0]), np.vstack((s.q[0], end)),
+                               np.vstack((s.qd[0], np.zeros_like(end))))
+        msg.header.stamp.sec, msg.header.stamp.nanosec = int(at), int(round((at - int(at)) * 1e9))
+        rig.publish(msg)
+    _settled(rig, [300 + 10 * n, 0])
+
+    def accounted() -> int:
+        spliced = [e for e in rig.events[mark:] if e.startswith("accepted trajectory") and "spliced" in e]
+        return len(spliced) + sum(int(x) for e in spliced for x in re.findall(r"\((\d+) older correction", e))
+
+    wait_for(lambda: accounted() == n, timeout_s=5.0, what=f"{n} splices answered or counted; got {rig.events[mark:]}")
+    assert not [e for e in rig.events[mark:] if e.startswith("rejected")]
     assert rig.diag["hardware_sim"]["violations.total"] == "0"
 
 
