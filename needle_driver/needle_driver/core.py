@@ -448,7 +448,8 @@ class DriverCore:
             plan = plan_pulses(traj, profile=self.profile, mechanism=self.mechanism, policy="reject",
                                current_q=self._q_of_steps(at_steps), start_tolerance=self.config.start_tolerance,
                                bounds=bounds, start_positions_steps=at_steps,
-                               pulse_width_s={m: self.config.pulse_width_s for m in MOTORS})
+                               pulse_width_s={m: self.config.pulse_width_s for m in MOTORS},
+                               check_timing=False)  # the joined schedule is checked below, these steps in it
         except NeedleError as exc:
             return self._reject(f"rejected (splice at t = {at:.3f} s): {exc}")
         joined: dict[str, StepSchedule] = {}

@@ -234,7 +234,8 @@ class PlannerNode(Node):
         self.samples = rclpy.create_node(f"{self.get_name()}_samples", context=self.context,
                                          use_global_arguments=False, start_parameter_services=False)
         self._joint_states = NewestMessage(self.samples, JointState, topic("/needle/joint_states"))
-        self.inputs.create_subscription(PoseStamped, topic("/needle/tip_pose"), self._on_tip_pose, qos_profile_sensor_data)
+        self._tip_poses = self.inputs.create_subscription(PoseStamped, topic("/needle/tip_pose"), self._on_tip_pose,
+                                                          qos_profile_sensor_data)
         # The driver says when it stops a trajectory itself (watchdog, e-stop, clock, deactivate):
         # the goal then ends with that reason instead of sending corrections nothing runs.
         self._driver_stop: str | None = None
@@ -337,6 +338,15 @@ class PlannerNode(Node):
             self._q, self._q_ns = q, stamp if stamp > 0 else self._now_ns()
 
     def _on_tip_pose(self, msg: PoseStamped) -> None:
+        # Poses that queued behind this one while the thread was busy (a correction, a wait
+        # for the CPU): the newest is the one to correct from.
+        sub = self._tip_poses
+        while True:
+            with sub.handle:
+                newer = sub.handle.take_message(sub.msg_type, sub.raw)
+            if newer is None:
+                break
+            msg = newer[0]
         got = cv.pose_stamped_to_xy(msg)
         if got is None:
             return

@@ -215,6 +215,7 @@ def plan_pulses(
     unactuated: str = "reject",
     pulse_width_s: Mapping[str, float] | None = None,
     start_positions_steps: Mapping[str, int] | None = None,
+    check_timing: bool = True,
 ) -> PulsePlan:
     """Validate, map, time-scale per ``policy``, solve and timing-check a trajectory.
 
@@ -229,6 +230,10 @@ def plan_pulses(
         The motors' step counters now (e.g. ``{'stage': 1200, 'swim': -3}``);
         each must be within half a step of its track's start. Default: the
         track's first position rounded to the nearest step.
+    check_timing : bool
+        Check each schedule against its driver's timing rules (TimingError below).
+        A caller that checks a larger schedule containing these (the driver's
+        splice: the steps kept before the cut, then these) passes False.
 
     Raises
     ------
@@ -275,7 +280,8 @@ def plan_pulses(
         width = m.timing.min_pulse_width_s if pulse_width_s is None else float(pulse_width_s.get(name, m.timing.min_pulse_width_s))
         start = None if start_positions_steps is None else start_positions_steps.get(name)
         sched = solve_step_times(tr, start_position_steps=start)
-        raise_on_violation(check_schedule(sched, m.timing, pulse_width_s=width), motor=name, rules=m.timing)
+        if check_timing:
+            raise_on_violation(check_schedule(sched, m.timing, pulse_width_s=width), motor=name, rules=m.timing)
         schedules[name], widths[name] = sched, width
     duration = float(np.asarray(run.t_s, dtype=np.float64)[-1])
     return PulsePlan(run, factor, tracks, schedules, widths, duration)

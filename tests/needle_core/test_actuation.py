@@ -20,6 +20,7 @@ from needle_core.actuation import (
     validate_trajectory,
 )
 from needle_core.errors import LimitError, MechanismError, TimingError, TrajectoryError
+from needle_core.timing import check_schedule
 from needle_core.mechanism import BarMechanism
 from needle_core.profiles import load_profile
 from needle_core.steps import evaluate_track, positions_from_schedule
@@ -251,6 +252,11 @@ def test_timing_error_on_a_turnaround_just_past_a_boundary() -> None:
     traj = JointTrajectoryData(PROTO.joint_names, t, pos, np.zeros((3, 3)))
     with pytest.raises(TimingError, match=r"swim: dir_hold at step 1 \(t = 1.0000\d+ s\).*L297"):
         plan_pulses(traj, profile=PROTO, mechanism=MECH)
+    # A caller that checks a larger schedule itself (the driver's splice) gets the schedule
+    # unchecked: the turnaround's two steps, a step and its reversal, for it to refuse.
+    plan = plan_pulses(traj, profile=PROTO, mechanism=MECH, check_timing=False)
+    assert list(plan.schedules["swim"].directions) == [1, -1]
+    assert check_schedule(plan.schedules["swim"], PROTO.swim.timing, pulse_width_s=PROTO.swim.timing.min_pulse_width_s)
 
 
 def test_pulse_width_below_the_rule_is_a_timing_error() -> None:

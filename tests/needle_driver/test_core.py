@@ -7,6 +7,7 @@ the swim motor's 5 full steps are 5 steps; the lead is the configured 0.1 s.
 from __future__ import annotations
 
 import math
+import re
 from dataclasses import replace
 
 import numpy as np
@@ -331,6 +332,30 @@ def test_splice_replaces_the_running_trajectory_at_its_stamp():
     assert core.positions_steps()["stage"] == 600  # 6 mm at 10 um per step
     # no step of the first trajectory at or after the splice survives in the books
     assert core.reading("stage", 3.0).position_steps == 600
+
+
+def test_a_splice_that_breaks_a_timing_rule_is_refused_and_the_running_one_goes_on():
+    # The replacement turns the stage around a hair past a half-step boundary: a step and its
+    # reversal microseconds apart. The joined schedule
+    # (the steps kept before the cut, then the replacement's) is checked before anything is
+    # committed: refused, naming the rule, and the running insertion still ends at 500 steps.
+    core, sink, (names, t, pos, vel) = _streaming_insertion()
+    splice_at = 1.0
+    q0, qd0 = _old_state(names, t, pos, vel, splice_at - 0.1)
+    unit = 1e-5  # 10 um per stage step
+    peak = (math.ceil(q0[0] / unit) + 40 + 0.5 + 1e-9) * unit
+    # Monotone up to the peak (a Hermite segment ending at rest overshoots only if v0 > 3 * slope),
+    # and gently enough for the acceleration limit.
+    t1 = 2.5 * (peak - q0[0]) / qd0[0]
+    new = JointTrajectoryData(names, np.array([0.0, t1, t1 + 1.0]),
+                              np.vstack((q0, [peak, 0.0, 0.0], [q0[0], 0.0, 0.0])),
+                              np.vstack((qd0, np.zeros(3), np.zeros(3))))
+    r = core.submit(new, now_s=0.5, start_s=splice_at)
+    assert not r.accepted
+    # The two crossings of the boundary are microseconds apart: the first rule they break is named.
+    assert re.search(r"rejected \(splice at t = 1.000 s\): stage: (steps_too_close|dir_hold) at step", r.message), r.message
+    run(core, sink, 0.5, 3.0)
+    assert core.positions_steps()["stage"] == 500
 
 
 def test_splice_is_refused_too_close_to_now_or_without_a_stamp():
