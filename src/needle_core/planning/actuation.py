@@ -72,6 +72,14 @@ class Actuation(Protocol):
         """Actuator positions (m,) putting the tip on ``target_xy_m``; raises UnreachableError."""
         ...
 
+    def height_bounds_m(self) -> tuple[float, float] | None:
+        """Tip heights (m) outside which no target is reachable, or None where none are known cheaply.
+
+        A search for the edge of the workspace (``closed_loop.nearest_reachable``) refuses
+        such points without an IK solve: a solve that fails costs the full solver.
+        """
+        ...
+
 
 @dataclass(frozen=True)
 class IndependentActuation:
@@ -99,6 +107,9 @@ class IndependentActuation:
 
     def ik(self, target_xy_m: ArrayLike, *, seed: F64 | None = None) -> F64:
         return solve_ik(profile=self.profile, target_xy_m=target_xy_m, q_seed=seed).q
+
+    def height_bounds_m(self) -> tuple[float, float] | None:
+        return None
 
 
 @dataclass(frozen=True)
@@ -206,6 +217,20 @@ class CoupledActuation:
         if not self._monotonic:
             return None
         return np.array([q[0], phi])
+
+    def height_bounds_m(self) -> tuple[float, float] | None:
+        return self._height_bounds
+
+    @cached_property
+    def _height_bounds(self) -> tuple[float, float]:
+        """The tip heights sampled over the motor's whole travel (its ends included), widened by
+        what a smooth height can rise between two samples: at an extremum between them at most
+        y'' h^2 / 8, about a second difference / 8; four times that, plus 1 pm, is kept."""
+        m_lo, m_hi = self.mechanism.motor_angle_limits_rad
+        th = self.mechanism.joint_angles_array(np.linspace(m_lo, m_hi, 2001))
+        y = np.sin(np.cumsum(th, axis=1)) @ self.profile.geometry.lengths_m[1:]
+        margin = float(np.max(np.abs(np.diff(y, n=2)))) / 2.0 + 1e-12
+        return float(y.min()) - margin, float(y.max()) + margin
 
     @cached_property
     def _monotonic(self) -> bool:

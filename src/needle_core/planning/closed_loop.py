@@ -287,7 +287,9 @@ class InsertionController:
             # Aim as far toward it as the workspace allows: the target itself is reachable (the
             # goal was planned to it), so the error left is only the part beyond the workspace.
             seed = self._goal_a
-            found = nearest_reachable(lambda xy: self.planner.actuation.ik(xy, seed=seed), self.target, aim)
+            act = self.planner.actuation
+            found = nearest_reachable(lambda xy: act.ik(xy, seed=seed), self.target, aim,
+                                      height_bounds_m=act.height_bounds_m())
             self._note = f"corrected aim ({aim[0]:.6g}, {aim[1]:.6g}) m unreachable: {exc}"
             if found is None:
                 return None
@@ -496,16 +498,25 @@ class InsertionController:
 
 
 def nearest_reachable(ik: Callable[[F64], F64], reachable_xy_m: F64, aim_xy_m: F64, *,
-                      halvings: int = 10) -> tuple[F64, F64] | None:
+                      halvings: int = 10, height_bounds_m: tuple[float, float] | None = None) -> tuple[F64, F64] | None:
     """The point furthest along the line ``reachable_xy_m -> aim_xy_m`` that ``ik`` reaches, and its solution.
 
     Bisection on the fraction of the way (``halvings`` times: within ``2**-halvings``
     of the line's length short of the workspace's edge). None if ``ik`` raises
-    UnreachableError at ``reachable_xy_m`` itself.
+    UnreachableError at ``reachable_xy_m`` itself. A point whose height lies outside
+    ``height_bounds_m`` (the actuation's ``height_bounds_m()``) counts as unreachable
+    without calling ``ik``: the same answer, as a failed solve runs the full solver (in a
+    closed loop aiming past the workspace's edge, 11 solves took about 5 ms a correction).
     """
+    def solve(p: F64) -> F64:
+        if height_bounds_m is not None and not height_bounds_m[0] <= float(p[1]) <= height_bounds_m[1]:
+            raise UnreachableError(f"({p[0]:.6g}, {p[1]:.6g}) m is beyond the tip heights "
+                                   f"{height_bounds_m[0]:.6g}..{height_bounds_m[1]:.6g} m")
+        return ik(p)
+
     start, aim = np.asarray(reachable_xy_m, dtype=np.float64), np.asarray(aim_xy_m, dtype=np.float64)
     try:
-        best = (start, ik(start))
+        best = (start, solve(start))
     except UnreachableError:
         return None
     lo, hi = 0.0, 1.0
@@ -513,7 +524,7 @@ def nearest_reachable(ik: Callable[[F64], F64], reachable_xy_m: F64, aim_xy_m: F
         mid = 0.5 * (lo + hi)
         p = start + mid * (aim - start)
         try:
-            best = (p, ik(p))
+            best = (p, solve(p))
             lo = mid
         except UnreachableError:
             hi = mid

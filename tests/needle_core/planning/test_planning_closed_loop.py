@@ -208,6 +208,44 @@ def test_an_unreachable_corrected_aim_is_aimed_at_as_far_as_the_workspace_allows
                                atol=1e-9)
 
 
+def test_the_height_bounds_give_the_same_edge_with_fewer_solves() -> None:
+    from needle_core.errors import UnreachableError
+    from needle_core.planning import Planner, PlannerConfig
+    from needle_core.planning.closed_loop import nearest_reachable
+
+    planner = Planner(config=PlannerConfig(profile="prototype"))
+    act = planner.actuation
+    bounds = act.height_bounds_m()
+    assert bounds is not None and bounds[0] < -0.00289 and bounds[1] > 0.00289  # reach about 2.9 mm sideways
+    calls = {"plain": 0, "bounded": 0}
+
+    def counted(kind: str):
+        def ik(xy: np.ndarray) -> np.ndarray:
+            calls[kind] += 1
+            return act.ik(xy)
+        return ik
+
+    for aim in (np.array([0.235, 0.0035]), np.array([0.21, -0.004]), np.array([0.24, 0.0031])):
+        start = np.array([0.235, 0.002 * np.sign(aim[1])])
+        plain = nearest_reachable(counted("plain"), start, aim)
+        bounded = nearest_reachable(counted("bounded"), start, aim, height_bounds_m=bounds)
+        assert plain is not None and bounded is not None
+        np.testing.assert_array_equal(plain[0], bounded[0])
+        np.testing.assert_array_equal(plain[1], bounded[1])
+    assert calls["bounded"] < calls["plain"]
+    # The bounds are safe: the full solver finds no solution beyond them, at any depth.
+    for x in (0.2, 0.22, 0.24):
+        for y in (bounds[1] + 1e-7, bounds[0] - 1e-7):
+            with pytest.raises(UnreachableError):
+                act.ik(np.array([x, y]))
+
+
+def test_an_independent_rig_knows_no_height_bounds() -> None:
+    from needle_core.planning.actuation import IndependentActuation
+
+    assert IndependentActuation(PROTO.profile).height_bounds_m() is None
+
+
 def _run_with_tip(tip_at, *, t_max: float = 20.0, **cfg):
     """Step at DT; ``tip_at(t, rig)`` gives the observation's (tip_xy_m, tip_t_s) at time t."""
     rig = IdealRig(PROTO.profile.geometry.lengths_m, PROTO.home_q(), offset_m=(0.0, 0.001))
