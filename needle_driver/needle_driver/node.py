@@ -30,6 +30,7 @@ from needle_core.actuation import JointTrajectoryData
 from needle_core.clock_watch import ClockWatch
 from needle_core.errors import NeedleError
 from needle_core.heap import freeze_startup_heap
+from needle_core.stop_signal import quiet_sigint
 from needle_core.lifeline import LifelineWatch, lifeline_name, sender_process_key
 from needle_core.profiles import load_profile
 from needle_interfaces.msg import StepPulseTrain
@@ -715,6 +716,7 @@ class DriverNode(LifecycleNode):
 
 
 def main(args: list[str] | None = None) -> None:
+    quiet_sigint()  # a Ctrl-C stops the node through rclpy's handler only (needle_core.stop_signal)
     rclpy.init(args=args)
     node = None
     try:

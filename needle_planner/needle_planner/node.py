@@ -21,6 +21,7 @@ from geometry_msgs.msg import Point, PoseStamped
 from needle_core.clock_watch import ClockWatch
 from needle_core.errors import NeedleError
 from needle_core.heap import freeze_startup_heap
+from needle_core.stop_signal import quiet_sigint
 from needle_core.lifeline import Lifeline, lifeline_name
 from needle_core.planning import Planner, PlannerConfig, STRATEGIES
 from needle_core.planning.closed_loop import ControllerConfig, InsertionController, Observation, StepOutput
@@ -772,6 +773,7 @@ class _GoalRun:
 
 
 def main(args: list[str] | None = None) -> None:
+    quiet_sigint()  # a Ctrl-C stops the node through rclpy's handler only (needle_core.stop_signal)
     rclpy.init(args=args)
     try:
         node = PlannerNode()

@@ -9,6 +9,7 @@ motor turns 5 full steps.
 from __future__ import annotations
 
 import importlib.util
+import signal
 import sys
 from pathlib import Path
 from typing import Any
@@ -343,6 +344,7 @@ def test_watchdog_holds_when_the_trajectory_publisher_disappears(ros_graph: RosG
 
 
 _LEASE_PEER = """
+import signal
 import sys
 sys.path.insert(0, {tests!r})
 import rclpy
@@ -502,3 +504,19 @@ def test_malformed_trajectories_rejected_node_alive_and_backend_failures(ros_gra
 
 if __name__ == "__main__":
     sys.exit(pytest.main([__file__, "-q"]))
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
+def test_a_stop_signal_while_streaming_exits_cleanly(ros_graph: RosGraph, sig: signal.Signals) -> None:
+    """The driver stopped by SIGINT or SIGTERM in the middle of a motion exits 0 without a
+    traceback (its Ctrl-C comes through rclpy's handler only: needle_core.stop_signal)."""
+    rig = Rig(ros_graph)
+    rig.publish(malformed.valid(depth_m=0.003, duration_s=2.0))
+    rig.event("accepted trajectory 1")
+    n = len(rig.pulses)
+    wait_for(lambda: len(rig.pulses) > n + 3, timeout_s=10.0, what="the driver streaming")
+    rig.driver.signal(sig)
+    assert rig.driver.proc is not None
+    code = rig.driver.proc.wait(timeout=15.0)
+    out = rig.driver.output()
+    assert code == 0 and "Traceback" not in out, f"{sig.name}: exit {code}: {out[-1500:]}"

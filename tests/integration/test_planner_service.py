@@ -3,8 +3,10 @@
 from __future__ import annotations
 
 import math
+import signal
 
 import numpy as np
+import pytest
 from geometry_msgs.msg import Point
 from needle_core.kinematics import tip_position
 from needle_core.mechanism import BarMechanism
@@ -14,7 +16,7 @@ from needle_interfaces.srv import PlanInsertion
 from planner_peers import rebuild, spawn_planner
 from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
 from rcl_interfaces.srv import SetParameters
-from rosutil import RosGraph
+from rosutil import RosGraph, wait_for
 
 PROFILE = load_profile("prototype")
 NAMES = PROFILE.joint_names
@@ -103,3 +105,27 @@ def test_parameters_rejected_with_reason(ros_graph: RosGraph) -> None:
     assert list(resp.trajectory.joint_names) == ["insertion", "theta2", "theta3", "theta4"]
     assert len(resp.trajectory.points) == 2  # one exact cubic segment per joint (Eq 3.7)
     assert planner.alive()
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
+def test_a_stop_signal_while_planning_exits_cleanly(ros_graph: RosGraph, sig: signal.Signals) -> None:
+    """A planner answering plan requests back to back, stopped by SIGINT or SIGTERM, exits 0
+    without a traceback (its Ctrl-C comes through rclpy's handler: needle_core.stop_signal)."""
+    planner = spawn_planner(ros_graph)
+    client = ros_graph.wait_for_service(PlanInsertion, "/needle/plan", timeout_s=30.0)
+    answered = []
+
+    def again(future=None) -> None:
+        if future is not None:
+            answered.append(future)
+        if planner.alive():
+            req = PlanInsertion.Request(target=Point(x=0.21, y=0.001, z=0.0), duration=1.5, strategy="cubic")
+            client.call_async(req).add_done_callback(again)
+
+    again()
+    wait_for(lambda: len(answered) >= 5, timeout_s=20.0, what="the planner answering")
+    planner.signal(sig)
+    assert planner.proc is not None
+    code = planner.proc.wait(timeout=15.0)
+    out = planner.output()
+    assert code == 0 and "Traceback" not in out, f"{sig.name}: exit {code}: {out[-1500:]}"
