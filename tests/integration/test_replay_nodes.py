@@ -178,7 +178,7 @@ def test_wall_time_bag_replays_on_a_synthesised_clock(tmp_path: Path, ros_graph:
     # the recorded wall-clock ones by the delivery latency, the 10 ms stream
     # period and the link probe's round trip before the motion from rest (the
     # recording's probe was answered by this busy test process, the replay's by
-    # the replay's own peer: one fresh-clone run saw the whole motion 33.5 ms
+    # the replay's own peer: one run saw every chunk 33.5 ms
     # later in the recording), and nothing else may differ.
     loose = Tolerances(abs_tol=0.0, rel_tol=0.0, stamp_tol_s=0.06)
     first = replay(bag, spec=spec, tolerances=loose, rate=RATE)
