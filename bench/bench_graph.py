@@ -161,6 +161,7 @@ def _closed_loop(rig: Any) -> dict[str, Any]:
     observer = (sum(me.cpu_times()[:2]) - me0) / wall
     rss = rig.rss()
 
+    rig.drain_taps()
     poses = rig.taps["/needle/tip_pose"].since(t0)
     trajs = rig.taps["/needle/joint_trajectory"].since(t0)[1:]  # the first is the plan, not a correction
     pose_t = [(t, stamp_s(m.header.stamp), m.published_s) for t, m in poses]
@@ -284,7 +285,8 @@ def run() -> dict[str, Any]:
             # The observer taps only what is measured (and what retract() waits on): each tap is a
             # subscriber the nodes publish to and a callback in this process, on the same 2 cores.
             rig = Rig(graph, specs=specs, log_dir=Path(tmp) / "loop_logs", taps=LOOP_TAPS,
-                      stamp_only_taps=("/needle/joint_trajectory", "/needle/tip_pose"), own_tap_node=True)
+                      stamp_only_taps=("/needle/joint_trajectory", "/needle/tip_pose"), own_tap_node=True,
+                      polled_taps=("/needle/joint_trajectory", "/needle/tip_pose"))
             try:
                 rig.start()
                 # The loop at a rate this graph sustains, then (from rest again) at the 200 Hz asked for.

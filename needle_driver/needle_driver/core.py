@@ -344,11 +344,18 @@ class DriverCore:
         correction. An offset beyond ``start_tolerance`` is left for validation
         to reject. Returns the trajectory and a note of the shift ('' if none).
         """
+        t, pos, vel, acc = _arrays(traj)
+        # Usually no shift is needed: the first point alone says so, without the whole tracks.
+        first = {"stage": float(pos[0, 0]) / self.profile.stage.units_per_step}
+        if self.mechanism is not None:
+            phi0, _ = self.mechanism.motor_angle(pos[0, 1:])
+            first["swim"] = phi0 / self.profile.swim.units_per_step
+        if all(abs(float(counts[m]) - p0) <= 0.5 for m, p0 in first.items()):
+            return traj, ""
         try:
             tracks = to_actuator_tracks(traj, profile=self.profile, mechanism=self.mechanism)
         except NeedleError:
             return traj, ""  # beyond the mechanism: validation refuses it with the reason
-        t, pos, vel, acc = _arrays(traj)
         pos = pos.copy()
         vel = vel.copy()
         notes = []

@@ -171,9 +171,26 @@ class Tap:
         self.topic = topic
         self.items: list[tuple[float, Any]] = []
         self._lock = threading.Lock()
+        self._take_lock = threading.Lock()
         self._listeners: list[Callable[[float, Any], None]] = []
+        self._stamp_only = stamp_only
         self.sub = node.create_subscription(msg_type, topic, self._put_stamp if stamp_only else self._put, qos,
                                             raw=stamp_only)
+
+    def drain(self) -> int:
+        """Take every message queued now; how many. For a tap on a node no executor spins
+        (``Rig(polled_taps=...)``): the middleware stamped each on arrival, so the times are
+        the same as a callback's, with no executor wake-up per message in this process."""
+        sub, put = self.sub, (self._put_stamp if self._stamp_only else self._put)
+        n = 0
+        with self._take_lock:
+            while True:
+                with sub.handle:
+                    got = sub.handle.take_message(sub.msg_type, sub.raw)
+                if got is None:
+                    return n
+                put(got[0], got[1])
+                n += 1
 
     def _put_stamp(self, raw: bytes, info: Any) -> None:
         # A header first: after the 4-byte CDR encapsulation, int32 sec and uint32 nanosec.
@@ -332,10 +349,13 @@ class Rig:
         taps: bool | Collection[str] = True,
         stamp_only_taps: Collection[str] = (),
         own_tap_node: bool = False,
+        polled_taps: Collection[str] = (),
     ) -> None:
         """``own_tap_node``: the taps on a node of their own, spun by its own executor thread
         (a benchmark's observer: rclpy's Python executor rebuilds its wait set from every entity
-        of its node at each message, and the graph's node has many)."""
+        of its node at each message, and the graph's node has many). ``polled_taps``: those
+        taps on a node no executor spins, drained every ``POLL_S`` by a thread of their own
+        and by :meth:`drain_taps` (the 200+ Hz topics a benchmark times: no wake-up per message)."""
         from needle_cli.launcher import Launcher, graph_spec
 
         self.graph = ros_graph
@@ -354,8 +374,33 @@ class Rig:
         self._tap_spinner: tuple[Any, Any, threading.Thread] | None = None
         if own_tap_node:
             self._tap_spinner = _spin_apart(ros_graph, f"taps_{os.getpid()}")
+        self._polled = set(polled_taps)
+        self._poll_node: Any = None
+        self._poll_stop = threading.Event()
+        self._poll_thread: threading.Thread | None = None
+        if self._polled:
+            import rclpy
+
+            self._poll_node = rclpy.create_node(f"polled_taps_{os.getpid()}", context=ros_graph.node.context,
+                                                start_parameter_services=False)
         if taps:
             self._make_taps(None if taps is True else set(taps), set(stamp_only_taps))
+        if self._polled:
+            self._poll_thread = threading.Thread(target=self._poll, name="polled_taps", daemon=True)
+            self._poll_thread.start()
+
+    POLL_S = 0.02
+
+    def _poll(self) -> None:
+        while not self._poll_stop.wait(self.POLL_S):
+            self.drain_taps()
+
+    def drain_taps(self) -> None:
+        """Take what is queued on the polled taps now (before reading them)."""
+        for topic in self._polled:
+            tap = self.taps.get(topic)
+            if tap is not None:
+                tap.drain()
 
     # --------------------------------------------------------------- topics
     def _make_taps(self, only: set[str] | None = None, stamp_only: Collection[str] = ()) -> None:
@@ -371,7 +416,7 @@ class Rig:
         from std_msgs.msg import Header, String
         from trajectory_msgs.msg import JointTrajectory
 
-        n = self.node if self._tap_spinner is None else self._tap_spinner[0]
+        spun = self.node if self._tap_spinner is None else self._tap_spinner[0]
         kinds: dict[str, tuple[Any, bool, int]] = {
             "/needle/step_pulses": (StepPulseTrain, True, 5000),
             "/needle/step_abort": (Header, True, 2000),
@@ -388,7 +433,11 @@ class Rig:
             if unknown:
                 raise ValueError(f"taps: no such rig topic {sorted(unknown)} (known: {sorted(kinds)})")
             only |= {"/needle/step_pulses", "/needle/step_abort"}
-        self.taps = {topic: Tap(n, kind, topic, reliable=reliable, depth=depth, stamp_only=topic in stamp_only)
+        unknown = self._polled - set(kinds)
+        if unknown:
+            raise ValueError(f"polled_taps: no such rig topic {sorted(unknown)} (known: {sorted(kinds)})")
+        self.taps = {topic: Tap(self._poll_node if topic in self._polled else spun, kind, topic, reliable=reliable,
+                                depth=depth, stamp_only=topic in stamp_only)
                      for topic, (kind, reliable, depth) in kinds.items() if only is None or topic in only}
         self.ledger = StepLedger(self.taps["/needle/step_pulses"], self.taps["/needle/step_abort"])
 
@@ -420,6 +469,13 @@ class Rig:
         if self._monitor_thread is not None:
             self._monitor_thread.join(timeout=2.0)
         self.launcher.shutdown()
+        if self._poll_thread is not None:
+            self._poll_stop.set()
+            self._poll_thread.join(timeout=2.0)
+            self._poll_thread = None
+        if self._poll_node is not None:
+            self._poll_node.destroy_node()
+            self._poll_node = None
         if self._tap_spinner is not None:
             node, executor, thread = self._tap_spinner
             self._tap_spinner = None
