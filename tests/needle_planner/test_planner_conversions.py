@@ -90,7 +90,8 @@ def _checked_msg(names: tuple[str, ...], t_ns: list[int], q: np.ndarray, qd: np.
 
 
 def test_hermite_to_msg_equals_the_checked_constructors_and_serialises_the_same() -> None:
-    from rclpy.serialization import serialize_message
+    from rclpy.serialization import deserialize_message, serialize_message
+    from trajectory_msgs.msg import JointTrajectory
 
     rng = np.random.default_rng(8)
     t = np.concatenate(([0.0], np.cumsum(rng.uniform(0.01, 0.4, 80))))
@@ -101,7 +102,10 @@ def test_hermite_to_msg_equals_the_checked_constructors_and_serialises_the_same(
     msg = cv.hermite_to_msg(NAMES, traj, stamp_ns=stamp)
     want = _checked_msg(NAMES, [int(round(x * 1e9)) for x in t], q, qd, stamp)
     assert msg == want
-    assert serialize_message(msg) == serialize_message(want)
+    # What goes on the wire reads back as the same message. (Not the bytes themselves: rclpy's
+    # serialisation leaves CDR's alignment padding as it found the memory, so two serialisations
+    # of equal messages can differ there; a fresh-clone run saw one byte of padding differ.)
+    assert deserialize_message(serialize_message(msg), JointTrajectory) == want
     p = msg.points[5]
     assert list(p.positions) == q[5].tolist() and list(p.velocities) == qd[5].tolist()
     assert len(p.accelerations) == 0 and len(p.effort) == 0
