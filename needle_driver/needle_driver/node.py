@@ -30,9 +30,9 @@ from needle_core.actuation import JointTrajectoryData
 from needle_core.clock_watch import ClockWatch
 from needle_core.errors import NeedleError
 from needle_core.heap import freeze_startup_heap
-from needle_core.stop_signal import quiet_sigint
 from needle_core.lifeline import LifelineWatch, lifeline_name, sender_process_key
 from needle_core.profiles import load_profile
+from needle_core.stop_signal import quiet_sigint
 from needle_interfaces.msg import StepPulseTrain
 
 from .backends import MOTORS, BACKENDS, BackendOptions, OutgoingChunk, make_backend

@@ -21,10 +21,10 @@ from geometry_msgs.msg import Point, PoseStamped
 from needle_core.clock_watch import ClockWatch
 from needle_core.errors import NeedleError
 from needle_core.heap import freeze_startup_heap
-from needle_core.stop_signal import quiet_sigint
 from needle_core.lifeline import Lifeline, lifeline_name
 from needle_core.planning import Planner, PlannerConfig, STRATEGIES
 from needle_core.planning.closed_loop import ControllerConfig, InsertionController, Observation, StepOutput
+from needle_core.stop_signal import quiet_sigint
 from needle_interfaces.action import Insert
 from needle_interfaces.srv import PlanInsertion
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType, SetParametersResult
