@@ -72,8 +72,8 @@ RESUME_STRETCH = (1.0, 1.25, 1.6, 2.0, 3.0)  # the re-plan's duration: the time 
 PARAMETERS: dict[str, tuple[Any, str, Any]] = {
     "profile": ("prototype", "rig profile name or YAML path (changed only while no goal runs)", None),
     "insertion_speed_mps": (0.003, "tip speed that sets default durations (m/s); thesis 3 mm/s", (1e-5, 0.02)),
-    "control_rate_hz": (20.0, "monitoring rate (Hz): a goal's checks and, closed loop, a due correction when no "
-                        "tip pose came", (10.0, 200.0)),
+    "control_rate_hz": (20.0, "monitoring rate (Hz): a goal's checks and, closed loop, a due correction from a "
+                        "tip pose that came before it fell due", (10.0, 200.0)),
     "feedback_rate_hz": (20.0, "action feedback rate (Hz); at most control_rate_hz", (1.0, 200.0)),
     "replan_period_s": (0.2, "closed loop: time between corrections (s)", (0.005, 5.0)),
     "goal_tolerance_m": (5e-4, "success radius around the target (m)", (1e-6, 0.01)),
