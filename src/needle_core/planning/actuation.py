@@ -222,13 +222,19 @@ class CoupledActuation:
         return self._height_bounds
 
     @cached_property
+    def _travel(self) -> tuple[F64, F64]:
+        """The revolute angles (2001, n) and the tip height (2001,) over the motor's whole travel."""
+        m_lo, m_hi = self.mechanism.motor_angle_limits_rad
+        th = np.asarray(self.mechanism.joint_angles_array(np.linspace(m_lo, m_hi, 2001)), dtype=np.float64)
+        y: F64 = np.sin(np.cumsum(th, axis=1)) @ self.profile.geometry.lengths_m[1:]
+        return th, y
+
+    @cached_property
     def _height_bounds(self) -> tuple[float, float]:
         """The tip heights sampled over the motor's whole travel (its ends included), widened by
         what a smooth height can rise between two samples: at an extremum between them at most
         y'' h^2 / 8, about a second difference / 8; four times that, plus 1 pm, is kept."""
-        m_lo, m_hi = self.mechanism.motor_angle_limits_rad
-        th = self.mechanism.joint_angles_array(np.linspace(m_lo, m_hi, 2001))
-        y = np.sin(np.cumsum(th, axis=1)) @ self.profile.geometry.lengths_m[1:]
+        _, y = self._travel
         margin = float(np.max(np.abs(np.diff(y, n=2)))) / 2.0 + 1e-12
         return float(y.min()) - margin, float(y.max()) + margin
 
@@ -236,14 +242,10 @@ class CoupledActuation:
     def _monotonic(self) -> bool:
         lo = np.asarray(self.profile.limits.position_min)[1:]
         hi = np.asarray(self.profile.limits.position_max)[1:]
-        m_lo, m_hi = self.mechanism.motor_angle_limits_rad
-        phis = np.linspace(m_lo, m_hi, 2001)
-        th = self.mechanism.joint_angles_array(phis)
+        th, y = self._travel
         inside = np.all((th >= lo) & (th <= hi), axis=1)
-        y = np.sin(np.cumsum(th, axis=1)) @ self.profile.geometry.lengths_m[1:]
         d = np.diff(y[inside])
         return bool(np.all(d > 0.0) or np.all(d < 0.0))
-
 
 def actuation_for(profile: RigProfile) -> IndependentActuation | CoupledActuation:
     """The actuation of a profile: coupled for a ``bar_linkage`` mechanism."""
