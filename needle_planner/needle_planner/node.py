@@ -31,7 +31,7 @@ from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescri
 from rclpy.clock import Clock, ClockType
 from rclpy.action import ActionServer, CancelResponse, GoalResponse
 from rclpy.callback_groups import ReentrantCallbackGroup
-from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor, SingleThreadedExecutor
+from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
 from rclpy.event_handler import PublisherEventCallbacks
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -42,6 +42,7 @@ from std_msgs.msg import String
 from trajectory_msgs.msg import JointTrajectory
 
 from . import conversions as cv
+from .spinner import SubscriptionSpinner
 from .trajectory_wire import hermite_to_cdr
 
 __all__ = ["PlannerNode", "main", "PARAMETERS"]
@@ -224,7 +225,12 @@ class PlannerNode(Node):
         # which at these rates took half a core; the services and the action stay here.
         # Its own arguments only: a launcher's "-r __node:=<name>" renames this node, not that one;
         # its topics are named as this node resolves them, so the command line's remaps hold.
-        self.inputs = rclpy.create_node(f"{self.get_name()}_inputs", context=self.context, use_global_arguments=False)
+        # It is spun by a SubscriptionSpinner (subscriptions only): no parameter or
+        # type-description services on it, nothing would answer them.
+        self.inputs = rclpy.create_node(
+            f"{self.get_name()}_inputs", context=self.context, use_global_arguments=False,
+            start_parameter_services=False,
+            parameter_overrides=[Parameter("start_type_description_service", Parameter.Type.BOOL, False)])
         topic = self.resolve_topic_name
         self.inputs.create_subscription(JointState, topic("/needle/motor_states"), self._on_motor_states,
                                         qos_profile_sensor_data)
@@ -786,8 +792,7 @@ def main(args: list[str] | None = None) -> None:
     # measurements are spun apart, on one thread (see PlannerNode.__init__).
     executor = MultiThreadedExecutor(num_threads=3)
     executor.add_node(node)
-    inputs = SingleThreadedExecutor()
-    inputs.add_node(node.inputs)
+    inputs = SubscriptionSpinner(node.inputs)
     spinner = threading.Thread(target=_spin_inputs, args=(inputs,), name="planner_inputs", daemon=True)
     spinner.start()
     try:
@@ -803,20 +808,21 @@ def main(args: list[str] | None = None) -> None:
     finally:
         executor.shutdown()
         inputs.shutdown()
+        spinner.join(timeout=2.0)  # its callback under way, then the loop ends
+        inputs.destroy()
         node.inputs.destroy_node()
         node.destroy_node()
         rclpy.try_shutdown()
 
 
-def _spin_inputs(executor: SingleThreadedExecutor) -> None:
+def _spin_inputs(spinner: SubscriptionSpinner) -> None:
     # Not rclpy's C++ events executor, though it costs less CPU: in the fault suite its
-    # subscriptions stopped delivering after their publisher was killed and restarted.
+    # subscriptions stopped delivering after their publisher was killed and restarted. Nor
+    # SingleThreadedExecutor: it costs three times the CPU per message (needle_planner.spinner).
     try:
-        executor.spin()
-    except ExternalShutdownException:
-        pass
+        spinner.spin()
     except Exception:
-        if executor.context.ok():  # else a stop signal's shutdown caught it mid-callback: a normal stop
+        if spinner.context.ok():  # else a stop signal's shutdown caught it mid-callback: a normal stop
             raise
 
 
