@@ -49,7 +49,7 @@ from .conversions import (
 )
 from .core import LIMIT_POLICIES, DriverConfig, DriverCore
 from .link import StepLink
-from .supersede import Queued, superseded
+from .supersede import Hold, Queued, superseded
 from .trajectory_wire import trajectory_from_cdr
 
 __all__ = ["DriverNode", "main", "PARAMETERS", "check_parameter", "TRAJECTORY_TOPIC"]
@@ -63,6 +63,10 @@ MAX_TRAJECTORIES_READ = 64  # trajectories read at once from the queue (needle_d
 SPLICE_NOTE_PERIOD_S = 0.1  # accepted splices reach the log and /diagnostics at most this often (s)
 
 _F = TypeVar("_F", bound=Callable[..., Any])
+
+
+def _replaced_note(n: int) -> str:
+    return f" ({n} older correction(s) from the same source replaced unread)" if n else ""
 
 
 def _locked(method: _F) -> _F:
@@ -240,6 +244,7 @@ class DriverNode(LifecycleNode):
         # it must not wait behind a queue of trajectories in this node's executor. The core
         # lock orders it with everything else that touches the core.
         self._core_lock = threading.RLock()
+        self._hold: Hold[tuple[JointTrajectoryData | str, float | None, bytes]] = Hold()
         self._lock_depth = threading.local()  # .n: how deep this thread holds _core_lock
         self._no_estop_waiting = threading.Event()
         self._no_estop_waiting.set()
@@ -399,7 +404,7 @@ class DriverNode(LifecycleNode):
             self._event(f"activate failed: {exc}", level="error")
             return TransitionCallbackReturn.FAILURE
         self._stream_timers = [
-            self.create_timer(STREAM_PERIOD_S, self._on_stream),
+            self.create_timer(STREAM_PERIOD_S, self._on_stream_tick),
             self.create_timer(1.0 / self._config.motor_state_rate_hz, self._publish_motor_states),
         ]
         self._event("activated: streaming")
@@ -453,6 +458,7 @@ class DriverNode(LifecycleNode):
                 self.destroy_publisher(e)
         self._entities = []
         self._trajectories = None
+        self._hold.take()  # a correction held for a stream tick that will not come: nothing runs it
         for sub in (self._lease_watch, self._link_answers):
             if sub is not None:
                 self.safety.destroy_subscription(sub)
@@ -493,16 +499,26 @@ class DriverNode(LifecycleNode):
         reads = [self._read_trajectory(r, i) for r, i in batch]
         core = self.core
         running = core is not None and not core.at_rest(self._now_s())
-        drop = superseded([Queued(not isinstance(t, str), s is not None, snd) for t, s, snd in reads],
-                          running=running)
+        queued = [Queued(not isinstance(t, str), s is not None, snd) for t, s, snd in reads]
+        drop = superseded(queued, running=running)
         unread: dict[bytes, int] = {}
-        for (traj, start_s, sender), replaced in zip(reads, drop):
+        for read, q, replaced in zip(reads, queued, drop):
             if replaced:
-                unread[sender] = unread.get(sender, 0) + 1
+                unread[q.sender] = unread.get(q.sender, 0) + 1
                 continue
-            n = unread.pop(sender, 0)
-            note = f" ({n} older correction(s) from the same source replaced unread)" if n else ""
-            self._take_trajectory(traj, start_s, sender, note)
+            # A correction that a newer one may replace waits for the next stream tick (Hold).
+            for (traj, start_s, sender), n in self._hold.offer(read, q, running=running,
+                                                               replaced=unread.pop(q.sender, 0)):
+                self._take_trajectory(traj, start_s, sender, _replaced_note(n))
+
+    def _on_stream_tick(self) -> None:
+        # The correction held since the last tick is spliced before the tick sends chunks;
+        # outside the core lock, as a trajectory's callback runs (_take_trajectory).
+        held = self._hold.take()
+        if held is not None:
+            (traj, start_s, sender), n = held
+            self._take_trajectory(traj, start_s, sender, _replaced_note(n))
+        self._on_stream()
 
     def _read_trajectory(self, raw: bytes, info: Any) -> tuple[JointTrajectoryData | str, float | None, bytes]:
         """(the trajectory or why it was refused, its splice stamp, the publisher's GID)."""
