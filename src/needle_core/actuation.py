@@ -39,7 +39,7 @@ from .actuation_validate import (
     JointTrajectoryData,
     TrajectoryBounds,
     as_arrays,
-    segment_extremes,
+    segment_peaks,
     validate_trajectory,
 )
 from .chunking import PulseChunk, chunk_schedule
@@ -147,8 +147,8 @@ def to_actuator_tracks(
 
 def track_peaks(track: ActuatorTrack) -> tuple[float, float]:
     """Analytic peak speed (steps/s) and acceleration (steps/s^2) of a track."""
-    ext = segment_extremes(track.t_s, track.pos_steps[:, None], track.vel_steps_per_s[:, None])
-    return float(ext["speed"].max()), float(ext["accel"].max())
+    _, _, speed, accel = segment_peaks(track.t_s, track.pos_steps[:, None], track.vel_steps_per_s[:, None])
+    return float(speed[0]), float(accel[0])
 
 
 def time_scale_factor(tracks: Mapping[str, ActuatorTrack], *, profile: RigProfile) -> float:
@@ -172,8 +172,7 @@ def _peaks(tracks: Mapping[str, ActuatorTrack]) -> dict[str, tuple[float, float]
     t0 = items[0][1].t_s
     pos = np.column_stack([tr.pos_steps for _, tr in items])
     vel = np.column_stack([tr.vel_steps_per_s for _, tr in items])
-    ext = segment_extremes(t0, pos, vel)
-    speed, accel = ext["speed"].max(axis=0), ext["accel"].max(axis=0)
+    _, _, speed, accel = segment_peaks(t0, pos, vel)
     return {name: (float(speed[k]), float(accel[k])) for k, (name, _) in enumerate(items)}
 
 
@@ -181,8 +180,8 @@ def joint_time_scale_factor(traj: JointTrajectoryData, *, profile: RigProfile) -
     """The same factor for the joints' own velocity and acceleration limits."""
     t, pos, vel, acc = as_arrays(traj, profile=profile)
     _, _, vmax, amax = profile.limits.as_arrays()
-    ext = segment_extremes(t, pos, vel)
-    f = max(1.0, float(np.max(ext["speed"].max(axis=0) / vmax)), math.sqrt(float(np.max(ext["accel"].max(axis=0) / amax))))
+    _, _, speed, accel = segment_peaks(t, pos, vel)
+    f = max(1.0, float(np.max(speed / vmax)), math.sqrt(float(np.max(accel / amax))))
     if acc is not None:
         f = max(f, math.sqrt(float(np.max(np.abs(acc).max(axis=0) / amax))))
     return f

@@ -27,6 +27,7 @@ __all__ = [
     "as_arrays",
     "segment_coefficients",
     "segment_extremes",
+    "segment_peaks",
 ]
 
 
@@ -173,14 +174,13 @@ def segment_coefficients(t: NDArray[np.float64], p: NDArray[np.float64], v: NDAr
     return p[:-1], v[:-1], c, d
 
 
-def segment_extremes(t: NDArray[np.float64], p: NDArray[np.float64], v: NDArray[np.float64]) -> dict[str, NDArray[np.float64]]:
-    """Analytic extremes of every Hermite segment, per column.
+def _segment_candidates(t: NDArray[np.float64], p: NDArray[np.float64], v: NDArray[np.float64]) -> tuple[NDArray[np.float64], ...]:
+    """Per segment and column: where the extremes may lie and the values there.
 
-    Returns
-    -------
-    dict
-        ``pos_min``, ``pos_max``, ``speed``, ``accel`` with shape (K-1, n), and
-        ``pos_min_t``, ``pos_max_t``, ``speed_t``, ``accel_t`` (s) where they occur.
+    ``(h, cand, vals, uvc, speeds, accs)``: the segments' lengths; the position candidates
+    (the ends and the derivative's roots, local time) and the positions there; the speed
+    candidates (the ends and the velocity's turning point) and the speeds there; the
+    accelerations at both ends (linear within a segment). Each stacked on axis 0.
     """
     a, b, c, d = segment_coefficients(t, p, v)
     h = np.diff(t)[:, None] * np.ones_like(a)
@@ -191,14 +191,28 @@ def segment_extremes(t: NDArray[np.float64], p: NDArray[np.float64], v: NDArray[
         r1 = np.where(d != 0.0, (-c - sq) / (3.0 * d), np.where(c != 0.0, -b / (2.0 * c), 0.0))
         r2 = np.where(d != 0.0, (-c + sq) / (3.0 * d), 0.0)
         uv = np.where(d != 0.0, -c / (3.0 * d), 0.0)
-    cand = np.stack([np.zeros_like(a), h, np.clip(r1, 0.0, h), np.clip(r2, 0.0, h)], axis=0)
+    zero = np.zeros_like(a)
+    cand = np.stack([zero, h, np.clip(r1, 0.0, h), np.clip(r2, 0.0, h)], axis=0)
     cand = np.nan_to_num(cand, nan=0.0)
     vals = a + cand * (b + cand * (c + cand * d))
-    i_min, i_max = vals.argmin(axis=0), vals.argmax(axis=0)
-    uvc = np.stack([np.zeros_like(a), h, np.clip(np.nan_to_num(uv), 0.0, h)], axis=0)
+    uvc = np.stack([zero, h, np.clip(np.nan_to_num(uv), 0.0, h)], axis=0)
     speeds = np.abs(b + uvc * (2.0 * c + 3.0 * d * uvc))
-    i_sp = speeds.argmax(axis=0)
     accs = np.abs(np.stack([2.0 * c, 2.0 * c + 6.0 * d * h], axis=0))
+    return h, cand, vals, uvc, speeds, accs
+
+
+def segment_extremes(t: NDArray[np.float64], p: NDArray[np.float64], v: NDArray[np.float64]) -> dict[str, NDArray[np.float64]]:
+    """Analytic extremes of every Hermite segment, per column.
+
+    Returns
+    -------
+    dict
+        ``pos_min``, ``pos_max``, ``speed``, ``accel`` with shape (K-1, n), and
+        ``pos_min_t``, ``pos_max_t``, ``speed_t``, ``accel_t`` (s) where they occur.
+    """
+    h, cand, vals, uvc, speeds, accs = _segment_candidates(t, p, v)
+    i_min, i_max = vals.argmin(axis=0), vals.argmax(axis=0)
+    i_sp = speeds.argmax(axis=0)
     i_ac = accs.argmax(axis=0)
     t0 = t[:-1][:, None]
 
@@ -214,8 +228,18 @@ def segment_extremes(t: NDArray[np.float64], p: NDArray[np.float64], v: NDArray[
         "speed": pick(speeds, i_sp),
         "speed_t": t0 + pick(uvc, i_sp),
         "accel": pick(accs, i_ac),
-        "accel_t": t0 + pick(np.stack([np.zeros_like(a), h], axis=0), i_ac),
+        "accel_t": t0 + pick(np.stack([np.zeros_like(h), h], axis=0), i_ac),
     }
+
+
+def segment_peaks(t: NDArray[np.float64], p: NDArray[np.float64], v: NDArray[np.float64]) -> tuple[NDArray[np.float64], ...]:
+    """Over all segments, per column: ``(pos_min, pos_max, speed, accel)``, each shape (n,).
+
+    The same values as :func:`segment_extremes` reduced over the segments, without the
+    times and per-segment picks that only a message needs.
+    """
+    _, _, vals, _, speeds, accs = _segment_candidates(t, p, v)
+    return vals.min(axis=(0, 1)), vals.max(axis=(0, 1)), speeds.max(axis=(0, 1)), accs.max(axis=(0, 1))
 
 
 def _unit(j: int) -> str:
@@ -223,6 +247,22 @@ def _unit(j: int) -> str:
 
 
 def _limits(t: NDArray[np.float64], pos: NDArray[np.float64], vel: NDArray[np.float64], acc: NDArray[np.float64] | None, profile: RigProfile, *, check_rates: bool) -> None:
+    lo, hi, vmax, amax = profile.limits.as_arrays()
+    # Every check at once: a trajectory within its limits (every closed-loop correction) costs
+    # a few array passes; one that is not is checked again below, in order, for the message.
+    pmin, pmax, speed, accel = segment_peaks(t, pos, vel)
+    fine = bool(np.all(pos.min(axis=0) >= lo) and np.all(pos.max(axis=0) <= hi)
+                and np.all(pmin >= lo - 1e-12) and np.all(pmax <= hi + 1e-12))
+    if fine and check_rates:
+        fine = bool(np.all(np.abs(vel).max(axis=0) <= vmax) and np.all(speed <= vmax * (1.0 + 1e-9))
+                    and (acc is None or np.all(np.abs(acc).max(axis=0) <= amax))
+                    and np.all(accel <= amax * (1.0 + 1e-9)))
+    if not fine:
+        _limit_problem(t, pos, vel, acc, profile, check_rates=check_rates)
+
+
+def _limit_problem(t: NDArray[np.float64], pos: NDArray[np.float64], vel: NDArray[np.float64], acc: NDArray[np.float64] | None, profile: RigProfile, *, check_rates: bool) -> None:
+    """Raise for the first limit broken, joint by joint (the order the messages follow)."""
     names = profile.joint_names
     lo, hi, vmax, amax = profile.limits.as_arrays()
     for j, nm in enumerate(names):
