@@ -202,6 +202,21 @@ class DriverCore:
         """No motion runs or is due: the next trajectory would start from rest, not splice."""
         return not self._running and now_s >= self._t_end_s
 
+    def splice_due(self, now_s: float, start_s: float, *, next_tick_s: float) -> bool:
+        """Whether a splice at ``start_s``, held until ``next_tick_s``, would run differently
+        from one made now (needle_driver.supersede).
+
+        A splice joins at the latest of ``start_s``, ``now + ABORT_MARGIN_S`` and the last
+        committed step (``_splice``). The join moves when this tick sends a chunk, or when
+        waiting would take ``now + ABORT_MARGIN_S`` past ``start_s``; with nothing running, or
+        nothing left to send, the splice is due at once.
+        """
+        if self._latched or not self._running or start_s < next_tick_s + ABORT_MARGIN_S:
+            return True
+        pending = [b.pending for b in self._books.values() if b.pending]
+        horizon = now_s + self.config.lead_s
+        return not pending or any(self._t0_s + c.next_start_s <= horizon for c in pending)
+
     def positions_steps(self) -> dict[str, int]:
         """Commanded motor positions at the end of everything sent (steps)."""
         return {m: b.sent_position for m, b in self._books.items()}

@@ -512,13 +512,23 @@ class DriverNode(LifecycleNode):
                 self._take_trajectory(traj, start_s, sender, _replaced_note(n))
 
     def _on_stream_tick(self) -> None:
-        # The correction held since the last tick is spliced before the tick sends chunks;
-        # outside the core lock, as a trajectory's callback runs (_take_trajectory).
-        held = self._hold.take()
-        if held is not None:
-            (traj, start_s, sender), n = held
-            self._take_trajectory(traj, start_s, sender, _replaced_note(n))
+        # A held correction is spliced at the tick where it is due, before the tick sends
+        # chunks; outside the core lock, as a trajectory's callback runs (_take_trajectory).
+        if self._held_due():
+            held = self._hold.take()
+            if held is not None:
+                (traj, start_s, sender), n = held
+                self._take_trajectory(traj, start_s, sender, _replaced_note(n))
         self._on_stream()
+
+    @_locked
+    def _held_due(self) -> bool:
+        held, core = self._hold.peek(), self.core
+        if held is None:
+            return False
+        start_s = held[1]
+        now = self._now_s()
+        return core is None or start_s is None or core.splice_due(now, start_s, next_tick_s=now + STREAM_PERIOD_S)
 
     def _read_trajectory(self, raw: bytes, info: Any) -> tuple[JointTrajectoryData | str, float | None, bytes]:
         """(the trajectory or why it was refused, its splice stamp, the publisher's GID)."""

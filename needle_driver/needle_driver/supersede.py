@@ -18,13 +18,15 @@ The rule is narrow, so that nothing is dropped that a user would want answered:
 
 The same holds between two reads. While the motors run, the steps up to
 ``lead_s`` ahead are committed in chunks, and a splice joins after the last
-committed step (or at its stamp, if later): the join moves only when the
-stream tick sends a chunk. A correction spliced and then replaced by a newer
-one before the next tick changed nothing that ran, so the driver holds a
-correction it may replace (:func:`may_hold`) until its next stream tick
-(``STREAM_PERIOD_S``, 10 ms) and splices only the newest it holds then
-(:class:`Hold`). At a 200 Hz correction rate that is half the splices, for
-the same motion.
+committed step, or at its stamp if that is later: the join moves only when a
+stream tick sends a chunk, or when the stamp comes too close to wait. A
+correction spliced and then replaced by a newer one before that changed
+nothing that ran. So the driver holds a correction it may replace
+(:func:`may_hold`, :class:`Hold`) and splices the newest it holds at the
+stream tick where it is due (``DriverCore.splice_due``): one that sends a
+chunk, or the last before the stamp would be missed, or at once when nothing
+runs. With the default 50 ms chunks, a 200 Hz closed loop is spliced about
+20 times a second, for the same motion.
 """
 
 from __future__ import annotations
@@ -98,6 +100,10 @@ class Hold(Generic[T]):
             out.append(self._take())
         out.append((item, replaced))
         return out
+
+    def peek(self) -> T | None:
+        """The held correction, left held."""
+        return self._item
 
     def take(self) -> tuple[T, int] | None:
         """The held correction (at the stream tick), or None; nothing is held after."""

@@ -503,3 +503,29 @@ def test_a_backend_that_cuts_in_process_settles_every_stop_at_once():
     run(core, sink, 0.0, 1.0)
     events = core.estop(1.0)
     assert len(events) == 2 and events[1].startswith(STOP_SETTLED_MARK)
+
+
+def test_a_held_splice_is_due_exactly_at_the_ticks_that_send_a_chunk():
+    # needle_driver.supersede: a splice joins after the last committed step, which moves only
+    # when a tick sends a chunk. Ticked every millisecond from 0.5 s, a splice far ahead is
+    # due at a tick if and only if that tick sends a chunk.
+    from needle_driver.core import ABORT_MARGIN_S
+
+    core, sink, _ = _streaming_insertion()
+    due_ticks, sending_ticks = [], []
+    for k in range(1, 400):
+        now = round(0.5 + 0.001 * k, 9)
+        sink.now = now
+        if core.splice_due(now, now + 0.5, next_tick_s=now + 0.001):
+            due_ticks.append(now)
+        n = len(sink.chunks)
+        core.tick(now)
+        if len(sink.chunks) > n:
+            sending_ticks.append(now)
+    assert len(sending_ticks) >= 5 and due_ticks == sending_ticks
+    # A stamp the next tick would miss is due now, whatever the chunks.
+    now = 0.9005
+    assert core.splice_due(now, now + ABORT_MARGIN_S + 0.005, next_tick_s=now + 0.01)
+    # At rest: at once.
+    rest, _ = make()
+    assert rest.splice_due(0.0, 1.0, next_tick_s=0.01)
