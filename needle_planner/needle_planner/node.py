@@ -213,6 +213,7 @@ class PlannerNode(Node):
         self._q_ns: int | None = None
         self._tip: np.ndarray | None = None
         self._tip_ns: int | None = None
+        self._tip_rx_ns: int | None = None  # when the newest tip pose was taken (this node's clock)
         self._estop: bool | None = None
         self.add_on_set_parameters_callback(self._on_set_parameters)
 
@@ -357,8 +358,9 @@ class PlannerNode(Node):
         got = cv.pose_stamped_to_xy(msg)
         if got is None:
             return
+        rx = self._now_ns()
         with self._lock:
-            self._tip, self._tip_ns = got[0], got[1] if got[1] > 0 else self._now_ns()
+            self._tip, self._tip_ns, self._tip_rx_ns = got[0], got[1] if got[1] > 0 else rx, rx
         run = self._goal_run
         if run is not None:
             # A due correction is computed now, from this pose, not at the next control tick.
@@ -441,13 +443,13 @@ class PlannerNode(Node):
         self._take_joint_state()
         now = self._now_ns()
         with self._lock:
-            q, q_ns, tip, tip_ns = self._q, self._q_ns, self._tip, self._tip_ns
+            q, q_ns, tip, tip_ns, tip_rx_ns = self._q, self._q_ns, self._tip, self._tip_ns, self._tip_rx_ns
 
         def rel(ns: int | None) -> float | None:
             return None if ns is None else (ns - epoch_ns) * 1e-9
 
         return Observation((now - epoch_ns) * 1e-9, None if q is None else q.copy(), rel(q_ns),
-                           None if tip is None else tip.copy(), rel(tip_ns))
+                           None if tip is None else tip.copy(), rel(tip_ns), rel(tip_rx_ns))
 
     # ------------------------------------------------------------------ service
 

@@ -129,6 +129,7 @@ class Observation(NamedTuple):
     q_t_s: float | None = None
     tip_xy_m: F64 | None = None
     tip_t_s: float | None = None
+    tip_rx_s: float | None = None  # when the tip pose was received (this clock); None: not known
 
 
 class Feedback(NamedTuple):
@@ -396,6 +397,20 @@ class InsertionController:
         """
         return obs.tip_t_s is None or obs.tip_t_s > self._corrected_from_s
 
+    def _newer_pose_coming(self, obs: Observation) -> bool:
+        """A due correction waits for the next pose: this one came before it fell due, less than
+        a period ago.
+
+        A node that also steps on every tip pose computes a due correction when the next pose
+        comes, within a period when the poses come at least at the control rate. Computed
+        now, it would start from a pose up to a pose interval old: 250 Hz poses for a 5 ms
+        period aged 0-4 ms at the tick, and that age was in every correction's latency. A
+        pose that came a period ago or more (slower poses, a gap) is corrected from at the
+        tick. An observation without a reception time never waits.
+        """
+        rx = obs.tip_rx_s
+        return rx is not None and rx < self._next_replan_s and obs.t_s - rx < self.config.replan_period_s
+
     def _replan_taken(self, t_s: float) -> None:
         """A correction is computed at ``t_s``: the next falls due one period after this one fell due.
 
@@ -451,7 +466,8 @@ class InsertionController:
                 self._corrected_from_s = obs.tip_t_s
             return StepOutput(resumed, self._feedback(obs), None)
         pub: Published | None = None
-        if cfg.closed_loop and obs.t_s >= self._next_replan_s and self._new_pose(obs) and self._may_correct(obs):
+        if cfg.closed_loop and obs.t_s >= self._next_replan_s and self._new_pose(obs) \
+                and not self._newer_pose_coming(obs) and self._may_correct(obs):
             self._replan_taken(obs.t_s)
             if obs.tip_t_s is not None:
                 self._corrected_from_s = obs.tip_t_s

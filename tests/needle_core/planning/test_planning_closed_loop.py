@@ -391,6 +391,60 @@ def test_a_due_correction_waits_for_a_pose_it_has_not_corrected_from() -> None:
     check_published(rig)
 
 
+def _two_paths(pose_times: list[float], *, period_s: float, span_s: float, with_rx: bool = True):
+    """A node's two ways of stepping: on every tip pose (only when a correction is due) and
+    on its control tick every ``period_s``. Returns (when, from which pose) per correction."""
+    ctrl = InsertionController(planner=PROTO, target_xy_m=TARGET, duration_s=2.0, strategy="",
+                               config=ControllerConfig(closed_loop=True, replan_period_s=period_s,
+                                                       correction_deadband_m=0.0))
+    rig = IdealRig(PROTO.profile.geometry.lengths_m, PROTO.home_q(), offset_m=(0.0, 0.001))
+    rig.accept(ctrl.start(rig.observe(0.0)).publish)
+    ticks = [k * period_s + 1e-9 for k in range(1, int(round(span_s / period_s)) + 1)]  # a timer runs just after
+    events = sorted([(t, "pose") for t in pose_times if t <= span_s] + [(t, "tick") for t in ticks])
+    newest: float | None = None
+    taken = []
+    for t, kind in events:
+        if kind == "pose":
+            newest = t
+        if newest is None or (kind == "pose" and not ctrl.correction_due(t)):
+            continue
+        obs = rig.observe(t)._replace(tip_xy_m=rig.true_tip(newest), tip_t_s=newest,
+                                      tip_rx_s=newest if with_rx else None)
+        out = ctrl.step(obs)
+        rig.accept(out.publish)
+        if out.publish is not None and out.publish.reason == "correction":
+            taken.append((t, newest))
+    return taken
+
+
+def test_a_due_correction_at_the_tick_waits_for_the_pose_that_comes_next() -> None:
+    # 250 Hz poses, a 5 ms period, stepped on every pose and on every tick. A pose that came
+    # before its correction fell due is 0-4 ms old at the tick; the next pose comes within a
+    # period, so every correction is computed at the arrival of the pose it uses, and none
+    # of the 200 a second is lost.
+    poses = [0.0005 + 0.004 * k for k in range(1, 400)]
+    taken = _two_paths(poses, period_s=0.005, span_s=1.0)
+    assert len(taken) >= 198
+    assert all(t == pose for t, pose in taken)
+    # Without the reception time (the rule off), most are computed at a tick from an older pose.
+    old = _two_paths(poses, period_s=0.005, span_s=1.0, with_rx=False)
+    ages = [t - pose for t, pose in old]
+    assert sum(a > 0.001 for a in ages) > len(old) / 2 and max(ages) > 0.003
+
+
+def test_a_pose_that_came_early_is_corrected_from_at_the_tick_once_it_is_a_period_old() -> None:
+    # Poses every 5 ms, each corrected from at its arrival (2.5 ms after its grid instant);
+    # then one more 1 ms after the last (before the next correction falls due) and none after
+    # it (the tracker stalled). The tick does not wait for a pose that never comes: it
+    # corrects from that one at the first tick a period after it came.
+    poses = [0.0025 + 0.005 * k for k in range(1, 21)]
+    poses.append(poses[-1] + 0.001)
+    taken = _two_paths(poses, period_s=0.005, span_s=0.2)
+    assert taken[-2] == (poses[-2], poses[-2])
+    assert taken[-1][1] == poses[-1]
+    assert taken[-1][0] == pytest.approx(0.110, abs=1e-6)  # the tick at 105 ms waited (1.5 ms old)
+
+
 def test_a_tip_that_keeps_drifting_ends_the_goal_at_its_planned_end_not_at_the_deadline() -> None:
     # A measured tip that drifts 0.1 mm/s off the model (tissue deflection growing as the
     # needle goes in): every correction moves the aim by 2 um, over the 1 um deadband. The
