@@ -1,4 +1,5 @@
-"""Executor benchmark: CPU of one 500 Hz subscriber, rclpy's Python executor vs its C++ one.
+"""Executor benchmark: CPU of one 500 Hz subscriber, rclpy's Python executor vs its C++ one
+and vs the planner's SubscriptionSpinner.
 
 The rig's 500 Hz topics (hardware_sim's ticks, tissue_sim, the planner's inputs) cost
 most of the CPU the graph uses. ``rclpy.experimental.EventsExecutor`` was tried on them
@@ -12,7 +13,13 @@ events
     The same subscriber on the ``EventsExecutor``, spun as the nodes spin it (bounded
     ``spin_once(timeout_sec=0.5)`` waits).
 
-``events_cpu_over_baseline`` is the ratio of the two CPU shares (below 1: cheaper).
+spinner
+    The same subscriber on ``needle_planner.spinner.SubscriptionSpinner`` (one rcl wait
+    set, each message taken straight into its callback), spun the same way: what the
+    planner's inputs node runs on.
+
+``events_cpu_over_baseline`` and ``spinner_cpu_over_baseline`` are the ratios of the CPU
+shares (below 1: cheaper).
 
     .venv/bin/python bench/bench_executor.py
 """
@@ -57,15 +64,22 @@ import json, resource, sys, time
 import rclpy
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.experimental import EventsExecutor
+from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
+sys.path.insert(0, sys.argv[3])
+from needle_planner.spinner import SubscriptionSpinner
 rclpy.init()
-node = rclpy.create_node("bench_executor_sub")
+quiet = [Parameter("start_type_description_service", Parameter.Type.BOOL, False)]
+node = rclpy.create_node("bench_executor_sub", start_parameter_services=False, parameter_overrides=quiet)
 got = {"n": 0, "t0": None}
 def on_msg(_msg):
     got["n"] += 1
 node.create_subscription(JointState, "/bench/joint_states", on_msg, 10)
-ex = EventsExecutor() if sys.argv[1] == "events" else SingleThreadedExecutor()
-ex.add_node(node)
+if sys.argv[1] == "spinner":
+    ex = SubscriptionSpinner(node)
+else:
+    ex = EventsExecutor() if sys.argv[1] == "events" else SingleThreadedExecutor()
+    ex.add_node(node)
 deadline = time.monotonic() + 30.0
 while got["n"] == 0 and time.monotonic() < deadline:  # until the publisher is matched
     ex.spin_once(timeout_sec=0.1)
@@ -80,7 +94,8 @@ print(json.dumps({"cpu_share": cpu, "msgs_per_s": (got["n"] - n0) / wall}), flus
 
 
 def _subscriber(mode: str, env: dict[str, str]) -> dict[str, float]:
-    out = subprocess.run([sys.executable, "-c", _SUB, mode, str(WINDOW_S)], env=env, capture_output=True,
+    out = subprocess.run([sys.executable, "-c", _SUB, mode, str(WINDOW_S), str(ROOT / "needle_planner")], env=env,
+                         capture_output=True,
                          text=True, timeout=WINDOW_S + 60.0, check=True)
     return {k: float(v) for k, v in json.loads(out.stdout.strip().splitlines()[-1]).items()}
 
@@ -94,6 +109,7 @@ def run() -> dict[str, Any]:
     try:
         base = _subscriber("single_threaded", env)
         events = _subscriber("events", env)
+        spinner = _subscriber("spinner", env)
     finally:
         pub.terminate()
         pub.wait(timeout=10.0)
@@ -104,6 +120,9 @@ def run() -> dict[str, Any]:
         "events_cpu_share": events["cpu_share"],
         "events_msgs_per_s": events["msgs_per_s"],
         "events_cpu_over_baseline": events["cpu_share"] / base["cpu_share"],
+        "spinner_cpu_share": spinner["cpu_share"],
+        "spinner_msgs_per_s": spinner["msgs_per_s"],
+        "spinner_cpu_over_baseline": spinner["cpu_share"] / base["cpu_share"],
     }
 
 

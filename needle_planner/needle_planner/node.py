@@ -820,7 +820,7 @@ def main(args: list[str] | None = None) -> None:
 def _spin_inputs(spinner: SubscriptionSpinner) -> None:
     # Not rclpy's C++ events executor, though it costs less CPU: in the fault suite its
     # subscriptions stopped delivering after their publisher was killed and restarted. Nor
-    # SingleThreadedExecutor: it costs three times the CPU per message (needle_planner.spinner).
+    # SingleThreadedExecutor: it costs more CPU per message (needle_planner.spinner, bench_executor).
     try:
         spinner.spin()
     except Exception:

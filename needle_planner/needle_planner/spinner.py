@@ -4,8 +4,8 @@ rclpy's executors rebuild their wait set and hand every message through tasks, c
 groups and futures: at the planner's input rates (a tip pose every 4 ms, a driver event per
 correction) that is most of what a message costs. This loop keeps one wait set of the node's
 subscriptions and a guard condition, waits on it, and takes every ready message straight
-into its callback: about a third of the CPU per message of ``SingleThreadedExecutor``
-(scratch measurement on a 500 Hz JointState: 0.06 against 0.18 of a core).
+into its callback: ``bench/bench_executor.py`` measures its CPU per message against
+``SingleThreadedExecutor``'s (``spinner_cpu_over_baseline``).
 
 It serves subscriptions and their QoS event handlers (rclpy's incompatible-QoS warnings) only:
 a node given to it must have no timers, services, clients or other waitables (create it with
@@ -58,8 +58,8 @@ class SubscriptionSpinner:
         while not self._stop.is_set() and self._context.ok():
             self.spin_once(SPIN_WAIT_S)
 
-    def spin_once(self, timeout_s: float) -> int:
-        """Wait up to ``timeout_s`` for messages and run a callback for each one taken; how many."""
+    def spin_once(self, timeout_sec: float) -> int:
+        """Wait up to ``timeout_sec`` (s) for messages; run a callback for each one taken; how many."""
         with ExitStack() as held:
             for sub in self._subs:
                 held.enter_context(sub.handle)
@@ -77,7 +77,7 @@ class SubscriptionSpinner:
             for ev in self._events:
                 ev.add_to_wait_set(ws)
             ws.add_guard_condition(self._guard.handle)
-            ws.wait(int(max(0.0, timeout_s) * 1e9))
+            ws.wait(int(max(0.0, timeout_sec) * 1e9))
             ready = [sub for k, sub in enumerate(self._subs) if ws.is_ready("subscription", k)]
             events = [(ev, ev.take_data()) for ev in self._events if ev.is_ready(ws)]
         for ev, data in events:
