@@ -43,11 +43,13 @@ REQUESTED_LEASE_S = 0.15  # requested by the driver (the launcher's source_lease
 PEER = """
 import os
 import sys
+import time
 sys.path.insert(0, {tests!r})
 import rclpy
 from needle_core.lifeline import Lifeline, lifeline_name
 from rclpy.duration import Duration
 from rclpy.qos import LivelinessPolicy, QoSProfile, ReliabilityPolicy
+from std_msgs.msg import String
 from trajectory_msgs.msg import JointTrajectory
 from malformed import valid
 
@@ -59,12 +61,19 @@ qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE, liveliness=Li
                  liveliness_lease_duration=Duration(seconds={lease}))
 pub = node.create_publisher(JointTrajectory, "/needle/joint_trajectory", qos)
 msg = valid(depth_m=0.02, duration_s=4.0, x0_m=float(sys.argv[1]))
-state = {{"sent": False}}
+state = {{"sent_at": None, "answered": False}}
+# DDS matches the two sides one at a time: a reader that has not yet matched this writer drops
+# what it sends. Sent again if the driver has not answered within a second.
+node.create_subscription(String, "/needle/driver_events",
+                         lambda m: state.__setitem__("answered", state["answered"] or m.data.startswith("accepted")), 10)
 
 def tick():
-    if not state["sent"] and pub.get_subscription_count() > 0:
+    now = time.monotonic()
+    if state["answered"] or pub.get_subscription_count() == 0:
+        return
+    if state["sent_at"] is None or now - state["sent_at"] > 1.0:
         pub.publish(msg)
-        state["sent"] = True
+        state["sent_at"] = now
 
 node.create_timer(0.05, tick)
 rclpy.spin(node)
@@ -197,7 +206,10 @@ def run(rounds: int = 5) -> dict[str, float]:
                         return "tripped"
                     return "moving" if stage_steps() > start + 100 else ""
 
-                state = wait_for(moving_or_tripped, timeout_s=20.0, what="the stage moving (peer)")
+                try:
+                    state = wait_for(moving_or_tripped, timeout_s=20.0, what="the stage moving (peer)")
+                except TimeoutError as exc:
+                    raise TimeoutError(f"{exc}; driver events: {events[n_events:][-4:]}") from None
                 if state == "tripped":
                     # The lease expired while the peer was alive (a loaded host): count it, retry.
                     spurious += 1

@@ -286,7 +286,8 @@ def run() -> dict[str, Any]:
             # subscriber the nodes publish to and a callback in this process, on the same 2 cores.
             rig = Rig(graph, specs=specs, log_dir=Path(tmp) / "loop_logs", taps=LOOP_TAPS,
                       stamp_only_taps=("/needle/joint_trajectory", "/needle/tip_pose"), own_tap_node=True,
-                      polled_taps=("/needle/joint_trajectory", "/needle/tip_pose"))
+                      polled_taps=("/needle/joint_trajectory", "/needle/tip_pose", "/needle/motor_states",
+                                   "/needle/motor_states_executed"))
             try:
                 rig.start()
                 # The loop at a rate this graph sustains, then (from rest again) at the 200 Hz asked for.
