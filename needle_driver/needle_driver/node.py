@@ -506,7 +506,8 @@ class DriverNode(LifecycleNode):
             if replaced:
                 unread[q.sender] = unread.get(q.sender, 0) + 1
                 continue
-            # A correction that a newer one may replace waits for the next stream tick (Hold).
+            # A correction that a newer one may replace waits for the stream tick where its splice
+            # is due (Hold, DriverCore.splice_due).
             for (traj, start_s, sender), n in self._hold.offer(read, q, running=running,
                                                                replaced=unread.pop(q.sender, 0)):
                 self._take_trajectory(traj, start_s, sender, _replaced_note(n))
