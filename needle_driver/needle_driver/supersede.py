@@ -77,10 +77,6 @@ class Hold(Generic[T]):
         self._sender = b""
         self._replaced = 0
 
-    @property
-    def holding(self) -> bool:
-        return self._item is not None
-
     def offer(self, item: T, queued: Queued, *, running: bool, replaced: int = 0) -> list[tuple[T, int]]:
         """What to submit now, in order, each with how many older ones it replaced unread.
 

@@ -40,7 +40,6 @@ class SubscriptionSpinner:
         if busy:
             raise ValueError(f"node {node.get_name()!r}: has {', '.join(busy)}; a SubscriptionSpinner serves "
                              f"subscriptions only")
-        self._node = node
         self._context = node.context
         self._subs = list(node.subscriptions)
         self._events: list[EventHandler] = [w for w in node.waitables if isinstance(w, EventHandler)]

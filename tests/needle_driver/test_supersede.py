@@ -45,7 +45,7 @@ def test_a_held_correction_is_replaced_by_the_next_from_its_sender_and_counted()
     assert hold.offer("a3", Queued(True, True, A), running=True) == []
     # At the tick: the newest, with every older one counted (a1, the 2 before a2, a2).
     assert hold.take() == ("a3", 4)
-    assert hold.take() is None and not hold.holding
+    assert hold.take() is None and hold.peek() is None
 
 
 def test_what_may_not_be_held_goes_at_once_after_the_one_held() -> None:
@@ -54,7 +54,7 @@ def test_what_may_not_be_held_goes_at_once_after_the_one_held() -> None:
     # malformed, unstamped: answered now, in the order they came, after the one held
     assert hold.offer("bad", Queued(False, True, A), running=True) == [("a1", 0), ("bad", 0)]
     assert hold.offer("plain", Queued(True, False, A), running=True) == [("plain", 0)]
-    assert not hold.holding
+    assert hold.peek() is None
 
 
 def test_another_senders_correction_sends_the_held_one_first() -> None:

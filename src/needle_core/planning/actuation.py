@@ -247,6 +247,7 @@ class CoupledActuation:
         d = np.diff(y[inside])
         return bool(np.all(d > 0.0) or np.all(d < 0.0))
 
+
 def actuation_for(profile: RigProfile) -> IndependentActuation | CoupledActuation:
     """The actuation of a profile: coupled for a ``bar_linkage`` mechanism."""
     if profile.coupled:
