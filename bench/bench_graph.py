@@ -28,7 +28,8 @@ closed loop
     decision instant. Arrivals are the middleware's reception stamps in this
     process, not when its own executor ran the callback. p50/p99 (ms), the
     ratio of e2e p50 to the floor's p50, and the correction rate sustained vs
-    the one configured.
+    the one configured; the driver's splices per second and the corrections it
+    replaced unread (from its answers on /needle/driver_events).
 real-time factor
     The graph on ``use_sim_time`` driven by tests/faults/peers/sim_clock.py:
     one open-loop insertion at clock speed 1 and one at speed 2 (sim s per
@@ -48,6 +49,7 @@ from __future__ import annotations
 import contextlib
 import json
 import math
+import re
 import sys
 import threading
 import time
@@ -176,6 +178,11 @@ def _closed_loop(rig: Any) -> dict[str, Any]:
             e2e_stamp.append(t_arr - pose_t[j][1])
             decision.append(t_arr - t_dec)
     span = (trajs[-1][0] - trajs[0][0]) if len(trajs) > 1 else math.nan
+    # What the driver did with them: each splice is answered on /needle/driver_events, with the
+    # corrections it replaced unread counted in the answer (needle_driver.supersede).
+    spliced = [m.data for _, m in rig.taps["/needle/driver_events"].since(t0)
+               if m.data.startswith("accepted trajectory") and "spliced" in m.data]
+    replaced = sum(int(n) for e in spliced for n in re.findall(r"\((\d+) older correction", e))
     fb = [t for t, _ in run.feedback]
     fb_span = fb[-1] - fb[0] if len(fb) > 1 else math.nan
     return {
@@ -185,6 +192,8 @@ def _closed_loop(rig: Any) -> dict[str, Any]:
         "configured_control_hz": control_hz,
         "corrections": len(trajs),
         "correction_rate_hz": (len(trajs) - 1) / span if span and span > 0 else math.nan,
+        "driver_splices_per_s": len(spliced) / span if span and span > 0 else math.nan,
+        "driver_replaced_unread": replaced,
         "feedback_rate_hz": (len(fb) - 1) / fb_span if fb_span and fb_span > 0 else math.nan,
         "tip_pose_rate_hz": len(poses) / wall,
         "e2e_p50_ms": 1000 * _pct(e2e, 50),
