@@ -367,8 +367,14 @@ class PlannerNode(Node):
             run.advance(feedback=False, only_if_due=True)
 
     def destroy_node(self) -> None:
-        self._lifeline.close()
-        self.samples.destroy_node()
+        # Also after a constructor that failed part-way (a bad parameter override at start-up):
+        # what it did not create is not there to close.
+        lifeline = getattr(self, "_lifeline", None)
+        if lifeline is not None:
+            lifeline.close()
+        samples = getattr(self, "samples", None)
+        if samples is not None:
+            samples.destroy_node()
         super().destroy_node()
 
     def _on_driver_event(self, msg: String) -> None:

@@ -6,11 +6,13 @@ Wires :class:`needle_core.motor_sim.HardwareModel` to ROS; all the work is in th
 from __future__ import annotations
 
 import math
+import sys
 from dataclasses import dataclass
 from typing import Any
 
 import rclpy
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, SetParametersResult
+from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy, HistoryPolicy
@@ -250,12 +252,17 @@ def main(args: list[str] | None = None) -> None:
     quiet_sigint()  # a Ctrl-C stops the node through rclpy's handler only (needle_core.stop_signal)
     rclpy.init(args=args)
     node = None
+    code = 0
     try:
         node = HardwareSimNode()
         freeze_startup_heap()  # full collector passes then skip start-up's objects (needle_core.heap)
         rclpy.spin(node)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
+    except (NeedleError, InvalidParameterValueException, InvalidParameterTypeException) as exc:
+        # A bad parameter stops the node before it starts, with one line naming it.
+        sys.stderr.write(f"hardware_sim: {exc}\n")
+        code = 2
     except Exception:
         # A stop signal shuts the context down at once. A callback under way can then fail
         # ("publisher's context is invalid"), or the executor's take of a message (pybind11's
@@ -267,6 +274,8 @@ def main(args: list[str] | None = None) -> None:
             node.destroy_node()
         if rclpy.ok():
             rclpy.shutdown()
+    if code:
+        raise SystemExit(code)
 
 
 if __name__ == "__main__":

@@ -236,3 +236,17 @@ def test_an_executed_decimation_out_of_range_names_the_limit() -> None:
     assert _check("executed_decimation", 5) == ""
     for bad in (0, 1001, 2.5, True):
         assert _check("executed_decimation", bad) == f"executed_decimation: got {bad!r}, expected an integer 1..1000"
+
+
+@pytest.mark.parametrize(("params", "words"), [
+    ({"joint_state_rate_hz": 99999.0}, ("joint_state_rate_hz", "99999.0", "Max: 2000.0")),
+    ({"profile": "no_such_rig"}, ("no_such_rig",)),
+])
+def test_a_bad_start_up_parameter_exits_2_with_one_line_naming_it(ros_graph: RosGraph, params: dict,
+                                                                   words: tuple[str, ...]) -> None:
+    proc = ros_graph.spawn("needle_sim", "hardware_sim", params=params)
+    wait_for(lambda: not proc.alive(), timeout_s=20.0, what="hardware_sim to refuse the parameter")
+    out = proc.output()
+    assert proc.proc is not None and proc.proc.returncode == 2, out
+    assert all(w in out for w in words), out
+    assert "Traceback" not in out, out
