@@ -94,6 +94,10 @@ def main(argv: list[str]) -> int:
     if wanted and previous.exists():
         results["benchmarks"] = json.loads(previous.read_text()).get("benchmarks", {})
     failed = 0
+    # Shared memory that killed processes left behind slows Fast DDS participants down (needle_cli.shm_clean).
+    from needle_cli.shm_clean import clean_stale
+
+    print(f"fastdds shm: {clean_stale().summary()}")
     for path in sorted(HERE.glob("bench_*.py")):
         area = path.stem.removeprefix("bench_")
         if wanted and area not in wanted:

@@ -46,6 +46,22 @@ def make_rig(ros_graph: RosGraph) -> Iterator[Callable[..., Any]]:
         rig.close()
 
 
+_SHM_CLEAN: list[str] = []
+
+
+def pytest_sessionstart(session: pytest.Session) -> None:
+    """Fast DDS shared memory that killed or crashed processes left in /dev/shm is removed first
+    (needle_cli.shm_clean): a port left behind costs the next participant that opens it up to
+    a second of Fast DDS's health check, and earlier runs' kills leave hundreds."""
+    from needle_cli.shm_clean import clean_stale
+
+    _SHM_CLEAN.append(clean_stale().summary())
+
+
+def pytest_report_header(config: pytest.Config) -> str:
+    return "fastdds shm: " + (_SHM_CLEAN[0] if _SHM_CLEAN else "not cleaned")
+
+
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
     """Process-level tests (real node processes over DDS) get up to two reruns.
 

@@ -215,6 +215,11 @@ class RosGraph:
             self._context.shutdown()
         if self._thread is not None:
             self._thread.join(timeout=2.0)
+        # The shared memory of the nodes this graph killed (the fault tests' SIGKILLs) goes with
+        # it, once 2 s old: the next graph's participants would open the same ports.
+        from needle_cli.shm_clean import clean_stale
+
+        clean_stale()
 
     def spawn(
         self,

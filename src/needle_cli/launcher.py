@@ -22,6 +22,7 @@ from pathlib import Path
 from typing import Any, Callable, Mapping, Sequence
 
 from .rosclient import GraphError, RigClient, wait_until
+from .shm_clean import clean_stale
 
 __all__ = ["NodeSpec", "RunningNode", "Launcher", "graph_spec", "PREFIX", "param_args"]
 
@@ -213,6 +214,11 @@ class Launcher:
         everything already started is stopped first.
         """
         self.log_dir.mkdir(parents=True, exist_ok=True)
+        # What earlier nodes killed without a goodbye left in /dev/shm: a port left behind holds up
+        # the next participant that opens it by up to a second (see needle_cli.shm_clean).
+        stale = clean_stale()
+        if stale.removed:
+            self.out(f"  fastdds shm: {stale.summary()}")
         try:
             for spec in self.specs:
                 node = self._spawn(spec)
