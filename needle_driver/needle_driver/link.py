@@ -16,6 +16,11 @@ changes (a new match, or a different subscriber count).
 
 :class:`StepLink` is ROS-free and thread-safe: the answers arrive on another
 thread (the driver's safety executor) while :meth:`StepLink.confirm` waits.
+The wait blocks its caller (the driver's main thread, whose timers then wait
+too), so it runs ``while_waiting`` at every probe period (the driver keeps its
+/needle/motor_states coming: the planner takes a silence of a second for a dead
+driver, and a restarted hardware_sim's match has taken longer than that) and
+gives up as soon as ``interrupted`` names a reason (an e-stop latched meanwhile).
 """
 
 from __future__ import annotations
@@ -44,16 +49,26 @@ class StepLink:
         Readers the step-pulse writer has matched now.
     timeout_s, retry_s : float
         See :data:`LINK_TIMEOUT_S` and :data:`LINK_RETRY_S`.
+    while_waiting : callable, optional
+        Called (on the waiting thread, outside the link's own lock) once per probe period
+        while :meth:`confirm` waits.
+    interrupted : callable, optional
+        Checked once per probe period while :meth:`confirm` waits: a non-empty string ends
+        the wait at once, and :meth:`confirm` returns it.
     """
 
     def __init__(self, send_probe: Callable[[int], None], subscriber_count: Callable[[], int], *,
-                 timeout_s: float = LINK_TIMEOUT_S, retry_s: float = LINK_RETRY_S) -> None:
+                 timeout_s: float = LINK_TIMEOUT_S, retry_s: float = LINK_RETRY_S,
+                 while_waiting: Callable[[], None] | None = None,
+                 interrupted: Callable[[], str] | None = None) -> None:
         if not (timeout_s > 0.0 and retry_s > 0.0):
             raise ValueError(f"timeout_s, retry_s: got {timeout_s!r}, {retry_s!r}, expected both > 0 s")
         self._send = send_probe
         self._count = subscriber_count
         self.timeout_s = float(timeout_s)
         self.retry_s = float(retry_s)
+        self._while_waiting = while_waiting
+        self._interrupted = interrupted
         self._cv = threading.Condition()
         self._sent = 0
         self._answered = 0
@@ -102,6 +117,16 @@ class StepLink:
                     return (f"no answer on /needle/step_link to {self._sent - first + 1} link probe(s) on "
                             f"/needle/step_pulses within {self.timeout_s:g} s: {count} reader(s) matched, but "
                             f"none is a hardware_sim that has matched this driver (steps sent now could be lost)")
+                self._cv.release()
+                try:
+                    why = self._interrupted() if self._interrupted is not None else ""
+                    if not why and self._while_waiting is not None:
+                        self._while_waiting()
+                finally:
+                    self._cv.acquire()
+                if why:
+                    self.last_wait_s = time.monotonic() - start
+                    return why
                 self._sent += 1
                 self.probes_sent += 1
                 probe = self._sent

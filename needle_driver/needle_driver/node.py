@@ -247,6 +247,7 @@ class DriverNode(LifecycleNode):
         self._hold: Hold[tuple[JointTrajectoryData | str, float | None, bytes]] = Hold()
         self._lock_depth = threading.local()  # .n: how deep this thread holds _core_lock
         self._no_estop_waiting = threading.Event()
+        self._motor_states_at_s = -math.inf  # when /needle/motor_states last went out (monotonic s)
         self._no_estop_waiting.set()
         self._last_diagnostics_s = -math.inf  # steady time (s) of the last diagnostics published
         self.safety = rclpy.create_node(f"{self.get_name()}_safety", context=self.context, use_global_arguments=False)
@@ -335,8 +336,11 @@ class DriverNode(LifecycleNode):
             pulses.publish(chunk_to_msg(chunk, stamp=clock.now().to_msg()))
 
         if config.backend == "sim":
+            # The wait for hardware_sim's answer holds this thread (not the lock, see
+            # _take_trajectory): the motor states go on meanwhile, and an e-stop ends it.
             link = StepLink(lambda n: pulses.publish(link_probe_msg(n, stamp=clock.now().to_msg())),
-                            pulses.get_subscription_count)
+                            pulses.get_subscription_count, while_waiting=self._motor_states_if_due,
+                            interrupted=self._link_wait_interrupted)
 
         def publish_abort(at_s: float, trajectory_id: int) -> None:
             aborts.publish(abort_to_msg(at_s, trajectory_id))
@@ -669,10 +673,25 @@ class DriverNode(LifecycleNode):
             self._event(e)
 
     @_locked
+    def _motor_states_if_due(self) -> None:
+        # While a trajectory from rest waits for the step link's answer (its timer cannot run).
+        cfg = self._config
+        if cfg is not None and time.monotonic() - self._motor_states_at_s >= 1.0 / cfg.motor_state_rate_hz:
+            self._publish_motor_states()
+
+    def _link_wait_interrupted(self) -> str:
+        core = self.core
+        if core is not None and core.estop_latched:
+            return "e-stop latched while waiting for hardware_sim's answer on /needle/step_link"
+        if not self.context.ok():
+            return "the driver is shutting down"
+        return ""
+
     def _publish_motor_states(self) -> None:
         core = self.core
         if core is None:
             return
+        self._motor_states_at_s = time.monotonic()
         now = self.get_clock().now()
         t = now.nanoseconds * 1e-9
         self._motor_pub.publish(motor_states_msg({m: core.reading(m, t) for m in MOTORS}, stamp=now.to_msg()))

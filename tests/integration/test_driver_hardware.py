@@ -11,6 +11,7 @@ from __future__ import annotations
 import importlib.util
 import signal
 import sys
+import time
 from pathlib import Path
 from typing import Any
 
@@ -226,6 +227,34 @@ def test_a_motion_from_rest_waits_for_hardware_sim_to_answer_the_link(ros_graph:
     wait_for(lambda: rig.diag.get("hardware_sim", {}).get("stage.executed") == "300", timeout_s=5.0,
              what="hardware diagnostics after the run")
     assert rig.diag["hardware_sim"]["violations.total"] == "0", rig.diag["hardware_sim"]
+
+
+def test_the_wait_for_the_link_keeps_the_motor_states_coming_and_an_estop_ends_it(ros_graph: RosGraph) -> None:
+    """The wait for hardware_sim's answer holds the driver's main thread for up to 3 s. Its
+    /needle/motor_states go on at their 50 Hz meanwhile (the planner takes a 1 s silence for a
+    dead driver: after a hardware_sim restart in the fault suite it aborted a goal so), and an
+    e-stop is answered at once and ends the wait, naming itself, instead of it running out."""
+    rig = Rig(ros_graph, hardware=False)
+    arrivals: list[float] = []
+    ros_graph.node.create_subscription(JointState, "/needle/motor_states", lambda _m: arrivals.append(time.monotonic()), 10)
+    wait_for(lambda: len(arrivals) >= 5, timeout_s=10.0, what="the driver's motor states")
+    mark = len(rig.events)
+    rig.publish(malformed.valid(dphi_rad=malformed.swim_angle(5)))
+    wait_for(lambda: len(rig.probes) >= 2, timeout_s=10.0, what="the driver's link probes")
+    waiting_since = time.monotonic()
+    # 40 probes at 25 ms: about a second of waiting for an answer that never comes
+    wait_for(lambda: len(rig.probes) >= 40, timeout_s=10.0, what="a second of link probes")
+    during = [t for t in arrivals if t >= waiting_since]
+    gaps = np.diff([waiting_since, *during, time.monotonic()])
+    assert len(during) >= 20 and gaps.max() < 0.25, (len(during), gaps.max())
+    t0 = time.monotonic()
+    answer = ros_graph.call(rig.estop, Trigger.Request(), timeout_s=5.0)
+    answered_s = time.monotonic() - t0
+    assert answer.success and answered_s < 1.0, (answer.message, answered_s)
+    refused = rig.event("rejected", after=mark, timeout_s=5.0)
+    assert "e-stop latched while waiting for hardware_sim's answer on /needle/step_link" in refused, refused
+    assert time.monotonic() - t0 < 1.5  # refused when the latch was seen, not after the 3 s
+    assert rig.pulses == [] and rig.alive()
 
 
 def test_a_restarted_hardware_sim_is_asked_again_before_the_next_motion(ros_graph: RosGraph) -> None:

@@ -122,3 +122,31 @@ def test_an_answer_is_read_only_from_a_probe_number() -> None:
     assert link_answer_from_msg(Header(frame_id="4294967295")) == 4294967295  # the largest uint32 sequence
     for bad in ("", "-1", "7.0", " 7", "abc", "1" * 11):
         assert link_answer_from_msg(Header(frame_id=bad)) is None, bad
+
+
+def test_the_wait_runs_while_waiting_at_every_probe_period() -> None:
+    """The driver's motor states keep coming while it waits (the planner takes a second of
+    silence for a dead driver): ``while_waiting`` runs once before each probe."""
+    consumer, count = Consumer(matched_from=5), [1]
+    calls: list[int] = []
+    link = StepLink(consumer.send, lambda: count[0], retry_s=0.01, while_waiting=lambda: calls.append(len(consumer.received)))
+    consumer.link = link
+    assert link.confirm() == ""
+    assert calls == [0, 1, 2, 3, 4]  # before probes 1..5; the answer to 5 ends the wait
+    assert link.confirm() == "" and len(calls) == 5  # a standing confirmation does not wait
+
+
+def test_an_interruption_ends_the_wait_at_once_with_its_reason() -> None:
+    """An e-stop latched during the wait ends it: the motion is refused now, not after 3 s."""
+    consumer, count = Consumer(matched_from=10**9), [1]
+    checks: list[int] = []
+
+    def interrupted() -> str:
+        checks.append(1)
+        return "e-stop requested" if len(checks) >= 3 else ""
+
+    link = StepLink(consumer.send, lambda: count[0], retry_s=0.01, interrupted=interrupted)
+    consumer.link = link
+    assert link.confirm() == "e-stop requested"
+    assert consumer.received == [1, 2] and link.probes_sent == 2 and not link.confirmed
+    assert link.last_wait_s < 1.0
