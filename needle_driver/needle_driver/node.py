@@ -672,7 +672,6 @@ class DriverNode(LifecycleNode):
         for e in core.tick(now):
             self._event(e)
 
-    @_locked
     def _motor_states_if_due(self) -> None:
         # While a trajectory from rest waits for the step link's answer (its timer cannot run).
         cfg = self._config
@@ -687,6 +686,7 @@ class DriverNode(LifecycleNode):
             return "the driver is shutting down"
         return ""
 
+    @_locked
     def _publish_motor_states(self) -> None:
         core = self.core
         if core is None:
