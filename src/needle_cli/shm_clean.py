@@ -64,7 +64,10 @@ def held_paths(shm_dir: Path = SHM_DIR, proc_root: Path = Path("/proc")) -> set[
                     if at >= 0:
                         held.add(line[at + len(prefix):].rstrip("\n").removesuffix(" (deleted)"))
             for fd in (pid_dir / "fd").iterdir():
-                target = os.readlink(fd)
+                try:
+                    target = os.readlink(fd)
+                except FileNotFoundError:
+                    continue  # closed meanwhile: the process's other descriptors still count
                 if target.startswith(prefix):
                     held.add(target[len(prefix):])
         except (FileNotFoundError, ProcessLookupError, PermissionError, NotADirectoryError):
