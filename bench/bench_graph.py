@@ -30,6 +30,12 @@ closed loop
     ratio of e2e p50 to the floor's p50, and the correction rate sustained vs
     the one configured; the driver's splices per second and the corrections it
     replaced unread (from its answers on /needle/driver_events).
+closed loop, real-time
+    The 200 Hz run again in a second bring-up with every node's
+    ``realtime_priority`` at 50 (``SCHED_FIFO``, ros2_control's default
+    ``thread_priority``) and this observer at the same priority while it
+    measures (``closed_loop_200hz_rt``); skipped, with the reason, where the
+    machine refuses ``SCHED_FIFO``.
 real-time factor
     The graph on ``use_sim_time`` driven by tests/faults/peers/sim_clock.py:
     one open-loop insertion at clock speed 1 and one at speed 2 (sim s per
@@ -39,7 +45,9 @@ cpu / rss
     (share of one core) and resident memory (MB).
 
 Reach asked for: a closed loop of at least 200 Hz with p99 under 10 ms;
-``reach`` says whether it is met and, if not, why.
+``reach`` says whether it is met and, if not, why: by the real-time run where it
+ran (``measured_with`` says which), and by the normal-scheduling run
+(``normal_scheduling_met``).
 
     .venv/bin/python bench/bench_graph.py        # prints the figures as JSON
 """
@@ -251,6 +259,7 @@ LOOP_TAPS = ("/needle/tip_pose", "/needle/joint_trajectory", "/needle/driver_eve
 SIM_RATE_HZ = 250.0  # joint states and tip poses: above the 200 Hz loop, so each correction has a fresh pose
 LOOP_DECIMATION = 3  # the simulators' side topics at 250 / 3 = 83 Hz
 SUSTAINED_REPLAN_S = 0.02  # 50 Hz corrections: what this graph keeps up with on 2 cores
+REALTIME_PRIORITY = 50  # the real-time run's SCHED_FIFO priority: ros2_control's default thread_priority
 
 
 def _set_planner(graph: Any, name: str, value: float) -> None:
@@ -264,14 +273,79 @@ def _set_planner(graph: Any, name: str, value: float) -> None:
         raise RuntimeError(f"planner refused {name} = {value}: {res.reason}")
 
 
+def _loop_rig(graph: Any, log_dir: Path, *, replan_period_s: float, realtime_priority: int = 0,
+              **planner: Any) -> Any:
+    """The graph of the closed-loop runs (not started)."""
+    from needle_cli.launcher import graph_spec
+    from rig_harness import Rig, with_params
+
+    specs = []
+    for s in graph_spec(profile="prototype", backend="sim", realtime_priority=realtime_priority):
+        if s.name == "planner":
+            s = with_params(s, control_rate_hz=200.0, replan_period_s=replan_period_s, **planner)
+        elif s.name == "tissue_sim":
+            # tip poses close the loop at SIM_RATE_HZ; wrench, tissue state and stage load slower
+            s = with_params(s, publish_rate_hz=SIM_RATE_HZ, state_decimation=LOOP_DECIMATION)
+        elif s.name == "hardware_sim":
+            # joint states at its tick; the executed counts (read only by this observer) slower
+            s = with_params(s, joint_state_rate_hz=SIM_RATE_HZ, executed_decimation=LOOP_DECIMATION)
+        specs.append(s)
+    # The observer taps only what is measured (and what retract() waits on): each tap is a
+    # subscriber the nodes publish to and a callback in this process, on the same 2 cores.
+    return Rig(graph, specs=specs, log_dir=log_dir, taps=LOOP_TAPS,
+               stamp_only_taps=("/needle/joint_trajectory", "/needle/tip_pose"), own_tap_node=True,
+               polled_taps=("/needle/joint_trajectory", "/needle/tip_pose", "/needle/motor_states",
+                            "/needle/motor_states_executed"))
+
+
+def _reach(loop: dict[str, Any]) -> tuple[bool, str]:
+    """Whether one 200 Hz run meets the reach (>= 200 Hz sustained, e2e p99 < 10 ms), and if not why."""
+    rate = loop["correction_rate_hz"]
+    why = []
+    if not rate >= 200.0:
+        cpu = sum(loop["cpu_share"].values())
+        obs = loop["observer_cpu_share"]
+        why.append(f"asked for 200 Hz (replan_period_s 0.005), the graph sustained {rate:.1f} Hz: the four nodes "
+                   f"use {cpu:.2f} of the 2 cores and this observer {obs:.2f}; what one correction costs the "
+                   f"planner and the driver is in the planner.correction and splice rows (bench_planner, "
+                   f"bench_splice)")
+    if not loop["e2e_p99_ms"] < 10.0:
+        cpu = sum(loop["cpu_share"].values()) + loop["observer_cpu_share"]
+        why.append(f"e2e p99 {loop['e2e_p99_ms']:.2f} ms >= 10 ms (the five processes use {cpu:.2f} of the 2 "
+                   f"cores: corrections wait for the CPU)")
+    return not why, "; ".join(why)
+
+
+def _closed_loop_realtime(graph: Any, tmp: str) -> dict[str, Any]:
+    """The 200 Hz loop again, in a graph brought up with every node on SCHED_FIFO
+    (``realtime_priority`` REALTIME_PRIORITY, as a controller manager runs its loop), this
+    observer on the same priority while it measures: it stands in for the driver's
+    subscriber, and a normal-priority process behind four real-time ones would see every
+    message late. Where the machine refuses SCHED_FIFO, the reason instead of figures."""
+    from needle_core.realtime import set_process_scheduling
+
+    me = set_process_scheduling(REALTIME_PRIORITY)
+    if not me.applied:
+        return {"realtime_priority": REALTIME_PRIORITY, "skipped": me.message}
+    try:
+        rig = _loop_rig(graph, Path(tmp) / "loop_rt_logs", replan_period_s=0.005,
+                        realtime_priority=REALTIME_PRIORITY, correction_deadband_m=0.0)
+        try:
+            rig.start()
+            res = _closed_loop(rig)
+        finally:
+            rig.close()
+    finally:
+        set_process_scheduling(0)
+    return {"realtime_priority": REALTIME_PRIORITY, **res}
+
+
 def run() -> dict[str, Any]:
     import os
 
     os.environ.setdefault("AMENT_PREFIX_PATH", str(ROOT / ".venv"))
     import tempfile
 
-    from needle_cli.launcher import graph_spec
-    from rig_harness import Rig, with_params
     from rosutil import RosGraph
 
     figures: dict[str, Any] = {}
@@ -280,23 +354,7 @@ def run() -> dict[str, Any]:
         Path(tmp).mkdir(parents=True, exist_ok=True)
         with RosGraph(tmp_dir=Path(tmp)) as graph:
             figures["floor_roundtrip"] = _floor(graph)
-            specs = []
-            for s in graph_spec(profile="prototype", backend="sim"):
-                if s.name == "planner":
-                    s = with_params(s, control_rate_hz=200.0, replan_period_s=SUSTAINED_REPLAN_S)
-                elif s.name == "tissue_sim":
-                    # tip poses close the loop at SIM_RATE_HZ; wrench, tissue state and stage load slower
-                    s = with_params(s, publish_rate_hz=SIM_RATE_HZ, state_decimation=LOOP_DECIMATION)
-                elif s.name == "hardware_sim":
-                    # joint states at its tick; the executed counts (read only by this observer) slower
-                    s = with_params(s, joint_state_rate_hz=SIM_RATE_HZ, executed_decimation=LOOP_DECIMATION)
-                specs.append(s)
-            # The observer taps only what is measured (and what retract() waits on): each tap is a
-            # subscriber the nodes publish to and a callback in this process, on the same 2 cores.
-            rig = Rig(graph, specs=specs, log_dir=Path(tmp) / "loop_logs", taps=LOOP_TAPS,
-                      stamp_only_taps=("/needle/joint_trajectory", "/needle/tip_pose"), own_tap_node=True,
-                      polled_taps=("/needle/joint_trajectory", "/needle/tip_pose", "/needle/motor_states",
-                                   "/needle/motor_states_executed"))
+            rig = _loop_rig(graph, Path(tmp) / "loop_logs", replan_period_s=SUSTAINED_REPLAN_S)
             try:
                 rig.start()
                 # The loop at a rate this graph sustains, then (from rest again) at the 200 Hz asked for.
@@ -310,26 +368,22 @@ def run() -> dict[str, Any]:
                 figures["closed_loop_200hz"] = _closed_loop(rig)
             finally:
                 rig.close()
+            figures["closed_loop_200hz_rt"] = _closed_loop_realtime(graph, tmp)
         with RosGraph(tmp_dir=Path(tmp)) as graph2:
             figures["sim_time"] = _rtf(graph2)
-    loop, floor = figures["closed_loop_200hz"], figures["floor_roundtrip"]
-    for k in ("closed_loop", "closed_loop_200hz"):
-        figures[k]["e2e_p50_over_floor_p50"] = figures[k]["e2e_p50_ms"] / floor["p50_ms"]
-    rate = loop["correction_rate_hz"]
-    met = (rate >= 200.0) and (loop["e2e_p99_ms"] < 10.0)
-    why = []
-    if not rate >= 200.0:
-        cpu = sum(loop["cpu_share"].values())
-        obs = loop["observer_cpu_share"]
-        why.append(f"asked for 200 Hz (replan_period_s 0.005), the graph sustained {rate:.1f} Hz: the four nodes "
-                   f"use {cpu:.2f} of the 2 cores and this observer {obs:.2f}; what one correction costs the "
-                   f"planner and the driver is in the planner.correction and splice rows (bench_planner, "
-                   f"bench_splice)")
-    if not loop["e2e_p99_ms"] < 10.0:
-        cpu = sum(loop["cpu_share"].values()) + loop["observer_cpu_share"]
-        why.append(f"e2e p99 {loop['e2e_p99_ms']:.2f} ms >= 10 ms (the five processes use {cpu:.2f} of the 2 "
-                   f"cores: corrections wait for the CPU)")
-    figures["reach"] = {"closed_loop_200hz_p99_10ms": met, "why_not": "; ".join(why)}
+    floor = figures["floor_roundtrip"]
+    for k in ("closed_loop", "closed_loop_200hz", "closed_loop_200hz_rt"):
+        if "e2e_p50_ms" in figures[k]:
+            figures[k]["e2e_p50_over_floor_p50"] = figures[k]["e2e_p50_ms"] / floor["p50_ms"]
+    normal_met, normal_why = _reach(figures["closed_loop_200hz"])
+    rt = figures["closed_loop_200hz_rt"]
+    if "skipped" in rt:
+        met, why, how = normal_met, normal_why, f"normal scheduling (the real-time run was skipped: {rt['skipped']})"
+    else:
+        met, why = _reach(rt)
+        how = f"every node and this observer on SCHED_FIFO priority {rt['realtime_priority']} (closed_loop_200hz_rt)"
+    figures["reach"] = {"closed_loop_200hz_p99_10ms": met, "measured_with": how, "why_not": why,
+                        "normal_scheduling_met": normal_met, "normal_scheduling_why_not": normal_why}
     return figures
 
 

@@ -14,6 +14,7 @@ import rclpy
 from rclpy.clock import Clock, ClockType
 from diagnostic_msgs.msg import DiagnosticArray
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, SetParametersResult
+from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
 from rclpy.duration import Duration
@@ -26,6 +27,7 @@ from std_msgs.msg import Header, String
 from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory
 
+from needle_core import realtime
 from needle_core.actuation import JointTrajectoryData
 from needle_core.clock_watch import ClockWatch
 from needle_core.errors import NeedleError
@@ -174,6 +176,9 @@ class DriverNode(LifecycleNode):
     watchdog_timeout_s, start_tolerance, pulse_width_s, motor_state_rate_hz, device,
     sample_rate_hz, source_lease_s
         See :data:`PARAMETERS` and :class:`~needle_driver.core.DriverConfig`.
+    realtime_priority : int (read-only)
+        0 (default): the scheduling the process was started with; 1..99: ``SCHED_FIFO`` at that
+        priority for every thread of the process (the e-stop thread included), set once at start.
 
     Subscribes
     ----------
@@ -223,6 +228,14 @@ class DriverNode(LifecycleNode):
         super().__init__("driver")
         for name, (default, _, _) in PARAMETERS.items():
             self.declare_parameter(name, default, _descriptor(name))
+        # A property of the process, not of the device: set once at start, kept across configure.
+        self.declare_parameter(realtime.PARAMETER_NAME, 0, ParameterDescriptor(
+            description=realtime.PARAMETER_TEXT, read_only=True,
+            integer_range=[IntegerRange(from_value=0, to_value=realtime.PRIORITY_MAX, step=1)]))
+        self.realtime_priority = self.get_parameter(realtime.PARAMETER_NAME).value
+        problem = realtime.priority_problem(self.realtime_priority)
+        if problem:
+            raise NeedleError(problem)
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.core: DriverCore | None = None
         # Open-loop motors keep their position across cleanup/configure of this node.
@@ -268,7 +281,11 @@ class DriverNode(LifecycleNode):
         self._lifelines = LifelineWatch(self._on_lifeline_closed)
 
     def destroy_node(self) -> None:
-        self._lifelines.close()
+        # Also after a constructor that failed part-way (a bad start-up parameter): what it
+        # did not create is not there to close.
+        lifelines = getattr(self, "_lifelines", None)
+        if lifelines is not None:
+            lifelines.close()
         super().destroy_node()
 
     # ------------------------------------------------------------- parameters
@@ -766,11 +783,19 @@ def main(args: list[str] | None = None) -> None:
     rclpy.init(args=args)
     node = None
     try:
-        node = DriverNode()
+        try:
+            node = DriverNode()
+        except (NeedleError, InvalidParameterValueException, InvalidParameterTypeException) as exc:
+            # A bad start-up parameter: one line naming it, exit 2 (no traceback).
+            sys.stderr.write(f"driver: {exc}\n")
+            rclpy.try_shutdown()
+            raise SystemExit(2) from None
         # Hand the interpreter between threads every 0.5 ms (Python's default is 5 ms): the
         # e-stop thread then waits at most that long behind a busy trajectory callback.
         sys.setswitchinterval(5e-4)
         freeze_startup_heap()  # full collector passes then skip start-up's objects (needle_core.heap)
+        # Before the e-stop thread starts: it inherits the policy.
+        realtime.apply_at_start(node.realtime_priority, node.get_logger())
         safety = SingleThreadedExecutor()
         safety.add_node(node.safety)
         threading.Thread(target=_spin_safety, args=(safety,), name="driver_safety", daemon=True).start()

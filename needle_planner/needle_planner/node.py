@@ -18,6 +18,7 @@ import numpy as np
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import Point, PoseStamped
+from needle_core import realtime
 from needle_core.clock_watch import ClockWatch
 from needle_core.errors import NeedleError
 from needle_core.heap import freeze_startup_heap
@@ -161,6 +162,8 @@ class PlannerNode(Node):
     min_trajectory_subscribers (1),
     mode (open_loop | closed_loop), default_strategy (cubic | spline | wave | min_energy).
     Ranges in ``PARAMETERS``; a rejected set names the parameter and the limit.
+    realtime_priority (0; read-only): 1..99 puts every thread of the process on ``SCHED_FIFO`` at
+    that priority once at start (``needle_core.realtime``); 0 keeps the scheduling it was started with.
 
     Subscriptions
     -------------
@@ -198,11 +201,18 @@ class PlannerNode(Node):
         super().__init__("planner")
         for name in PARAMETERS:
             self.declare_parameter(name, PARAMETERS[name][0], _descriptor(name))
+        self.declare_parameter(realtime.PARAMETER_NAME, 0, ParameterDescriptor(
+            description=realtime.PARAMETER_TEXT, read_only=True, type=ParameterType.PARAMETER_INTEGER,
+            integer_range=[IntegerRange(from_value=0, to_value=realtime.PRIORITY_MAX, step=1)]))
         values = {n: self.get_parameter(n).value for n in PARAMETERS}
         for n, v in values.items():
             reason = check_parameter(n, v)
             if reason:
                 raise NeedleError(reason)
+        self.realtime_priority = self.get_parameter(realtime.PARAMETER_NAME).value
+        reason = realtime.priority_problem(self.realtime_priority)
+        if reason:
+            raise NeedleError(reason)
         self._values = values
         self._planner = self._make_planner(values)
         self._lock = threading.Lock()
@@ -796,6 +806,8 @@ def main(args: list[str] | None = None) -> None:
         rclpy.try_shutdown()
         raise SystemExit(2) from None
     freeze_startup_heap()  # full collector passes then skip start-up's objects (needle_core.heap)
+    # Before the executor's and the inputs' threads start: they inherit the policy.
+    realtime.apply_at_start(node.realtime_priority, node.get_logger())
     # The action's execute callback runs a whole insertion, so the node needs threads; its
     # measurements are spun apart, on one thread (see PlannerNode.__init__).
     executor = MultiThreadedExecutor(num_threads=3)

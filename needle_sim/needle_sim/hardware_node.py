@@ -21,6 +21,7 @@ from sensor_msgs.msg import JointState
 from builtin_interfaces.msg import Time
 from std_msgs.msg import Header
 
+from needle_core import realtime
 from needle_core.chunking import is_link_probe_msg
 from needle_core.errors import NeedleError
 from needle_core.heap import freeze_startup_heap
@@ -87,6 +88,9 @@ class HardwareSimNode(Node):
         ``/needle/motor_states_executed`` goes out on every this many ticks (1: every tick).
         No node of the graph reads it; an observer at rest checks does not need 500 Hz of it.
     diagnostics_rate_hz : float
+    realtime_priority : int
+        0 (default): the scheduling the process was started with; 1..99: ``SCHED_FIFO`` at that
+        priority for every thread of the process, set once at start (``needle_core.realtime``).
 
     Subscribes
     ----------
@@ -130,6 +134,9 @@ class HardwareSimNode(Node):
         self.declare_parameter("diagnostics_rate_hz", 2.0, ParameterDescriptor(
             description="diagnostics rate (Hz)", read_only=True,
             floating_point_range=[FloatingPointRange(from_value=0.1, to_value=50.0)]))
+        self.declare_parameter(realtime.PARAMETER_NAME, 0, ParameterDescriptor(
+            description=realtime.PARAMETER_TEXT, read_only=True,
+            integer_range=[IntegerRange(from_value=0, to_value=realtime.PRIORITY_MAX, step=1)]))
         self.add_on_set_parameters_callback(self._on_set_parameters)
         values = {n: self.get_parameter(n).value for n in ("profile", "thrust_model", "joint_state_rate_hz",
                                                              "diagnostics_rate_hz", "executed_decimation")}
@@ -137,6 +144,10 @@ class HardwareSimNode(Node):
             problem = _check(n, v)
             if problem:
                 raise NeedleError(problem)
+        self.realtime_priority = self.get_parameter(realtime.PARAMETER_NAME).value
+        problem = realtime.priority_problem(self.realtime_priority)
+        if problem:
+            raise NeedleError(problem)
         self.config = HardwareSimConfig(**values)
         profile = load_profile(self.config.profile)
         tm = None if self.config.thrust_model == "profile" else self.config.thrust_model
@@ -256,6 +267,7 @@ def main(args: list[str] | None = None) -> None:
     try:
         node = HardwareSimNode()
         freeze_startup_heap()  # full collector passes then skip start-up's objects (needle_core.heap)
+        realtime.apply_at_start(node.realtime_priority, node.get_logger())
         rclpy.spin(node)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass

@@ -22,6 +22,7 @@ from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
+from needle_core import realtime
 from needle_core.errors import ConfigError, InputError, NeedleError
 from needle_core.heap import freeze_startup_heap
 from needle_core.stop_signal import quiet_sigint
@@ -88,6 +89,9 @@ class TissueSimNode(Node):
         ``/needle/tip_wrench``, ``/needle/tissue_state`` and ``/needle/stage_load`` go out
         with every this many tip poses (1: each, so all at ``publish_rate_hz``). The tip pose
         closes the loop; a fast loop need not pay for the rest at its rate.
+    realtime_priority : int
+        0 (default): the scheduling the process was started with; 1..99: ``SCHED_FIFO`` at that
+        priority for every thread of the process, set once at start (``needle_core.realtime``).
     use_sim_time : bool
         The physics steps on the joint states' stamps (on /clock's timeline under sim
         time; a zero stamp takes the node clock's now), so a replay is deterministic.
@@ -129,7 +133,14 @@ class TissueSimNode(Node):
                                            type=ParameterType.PARAMETER_DOUBLE,
                                            floating_point_range=[FloatingPointRange(from_value=lo, to_value=hi)])
             self.declare_parameter(name, default, desc)
+        self.declare_parameter(realtime.PARAMETER_NAME, 0, ParameterDescriptor(
+            description=realtime.PARAMETER_TEXT, read_only=True, type=ParameterType.PARAMETER_INTEGER,
+            integer_range=[IntegerRange(from_value=0, to_value=realtime.PRIORITY_MAX, step=1)]))
         self.add_on_set_parameters_callback(self._on_set_parameters)
+        self.realtime_priority = self.get_parameter(realtime.PARAMETER_NAME).value
+        problem = realtime.priority_problem(self.realtime_priority)
+        if problem:
+            raise NeedleError(problem)
         values = {n: self.get_parameter(n).value for n in _TEXT}
         self.config = TissueNodeConfig(**values)
         self.runner = TissueRunner(self.config)
@@ -192,6 +203,7 @@ def main(args: list[str] | None = None) -> None:
     try:
         node = TissueSimNode()
         freeze_startup_heap()  # full collector passes then skip start-up's objects (needle_core.heap)
+        realtime.apply_at_start(node.realtime_priority, node.get_logger())
         # rclpy's C++ events executor: a joint state costs this node about a fifth less CPU
         # than on the Python executor, which rebuilds its wait set at every message. Its
         # spin() without a timeout busy-waits (Kilted wheels), so it spins in bounded waits.

@@ -34,6 +34,19 @@ def _nonneg(text: str) -> float:
     return nonneg_float(text)
 
 
+def _priority(text: str) -> int:
+    from needle_core.realtime import PRIORITY_MAX, priority_problem
+
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"got {text!r}, expected an integer 0..{PRIORITY_MAX}") from None
+    problem = priority_problem(value, name="")  # argparse names the option: "argument --realtime-priority: ..."
+    if problem:
+        raise argparse.ArgumentTypeError(problem.removeprefix(": "))
+    return value
+
+
 def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p = sub.add_parser("up", help="bring the rig's graph up, one process per node")
     p.add_argument("--profile", default="prototype")
@@ -42,6 +55,9 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p.add_argument("--tissue-profile", default=None)
     p.add_argument("--thrust-model", choices=("torque", "thesis_literal"), default=None)
     p.add_argument("--log-dir", default=None, help="where each node's output goes (default out/logs/<time>)")
+    p.add_argument("--realtime-priority", type=_priority, default=0, metavar="N",
+                   help="start every node on SCHED_FIFO at priority N (1..99; needs root, CAP_SYS_NICE or "
+                        "ulimit -r, else each node warns and runs as usual); 0 (default): normal scheduling")
     p.set_defaults(func=_up)
 
     p = sub.add_parser("plan", help="plan an insertion (/needle/plan); nothing moves")
@@ -88,11 +104,13 @@ def _up(args: argparse.Namespace) -> int:
         tissue_profile=args.tissue_profile,
         record=args.record,
         thrust_model=args.thrust_model,
+        realtime_priority=args.realtime_priority,
     )
     log_dir = Path(args.log_dir or f"out/logs/{time.strftime('%Y%m%d-%H%M%S')}")
     launcher = Launcher(specs, log_dir=log_dir)
     launcher.install_signal_handlers()
-    print(f"needle up: profile {args.profile}, backend {args.backend}; node logs in {log_dir}")
+    rt = f"; SCHED_FIFO priority {args.realtime_priority}" if args.realtime_priority else ""
+    print(f"needle up: profile {args.profile}, backend {args.backend}{rt}; node logs in {log_dir}")
     try:
         launcher.start()
     except GraphError as exc:

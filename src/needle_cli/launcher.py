@@ -17,9 +17,11 @@ import subprocess
 import sys
 import threading
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any, Callable, Mapping, Sequence
+
+from needle_core.realtime import PARAMETER_NAME, priority_problem
 
 from .rosclient import GraphError, RigClient, wait_until
 from .shm_clean import clean_stale
@@ -76,9 +78,15 @@ def graph_spec(
     source_lease_s: float = 0.15,
     liveliness_lease_s: float = 0.05,
     lead_s: float = 0.3,
+    realtime_priority: int = 0,
 ) -> list[NodeSpec]:
     """The rig's nodes in start order. With ``backend='sim'`` the simulated
-    hardware and the tissue simulation are included."""
+    hardware and the tissue simulation are included. ``realtime_priority`` > 0
+    starts every node of the graph (the recorder excepted) on ``SCHED_FIFO`` at that
+    priority (``needle_core.realtime``)."""
+    problem = priority_problem(realtime_priority)
+    if problem:
+        raise ValueError(problem)
     specs: list[NodeSpec] = []
     if record:
         needle = PREFIX / "bin" / "needle"
@@ -140,6 +148,9 @@ def graph_spec(
             ("service:/needle/plan", "action:/needle/insert"),
         )
     )
+    if realtime_priority:
+        specs = [s if s.name == "recorder" else replace(s, params={**s.params, PARAMETER_NAME: realtime_priority})
+                 for s in specs]
     return specs
 
 

@@ -1,0 +1,117 @@
+"""needle_core.realtime: every thread of a process on SCHED_FIFO, or a clear refusal."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from needle_core.realtime import (
+    PRIORITY_MAX,
+    apply_at_start,
+    priority_problem,
+    set_process_scheduling,
+    thread_policies,
+)
+
+
+def _tasks(tmp_path: Path, tids: list[int]) -> Path:
+    for tid in tids:
+        (tmp_path / str(tid)).mkdir()
+    return tmp_path
+
+
+@pytest.mark.parametrize("bad", [-1, 100, 2.0, True, "50", None])
+def test_a_priority_outside_0_to_99_or_not_an_integer_names_the_field_the_value_and_the_limit(bad: Any) -> None:
+    problem = priority_problem(bad)
+    assert problem.startswith(f"realtime_priority: got {bad!r}, expected an integer 0..{PRIORITY_MAX}")
+    with pytest.raises(ValueError, match="realtime_priority"):
+        set_process_scheduling(bad)
+
+
+@pytest.mark.parametrize("good", [0, 1, 50, 99])
+def test_every_integer_from_0_to_99_is_a_priority(good: int) -> None:
+    assert priority_problem(good) == ""
+
+
+def test_every_thread_listed_is_set_and_one_that_ended_is_skipped(tmp_path: Path) -> None:
+    calls: list[tuple[int, int, int]] = []
+
+    def setsched(tid: int, policy: int, param: os.sched_param) -> None:
+        if tid == 12:
+            raise ProcessLookupError(3, "No such process")
+        calls.append((tid, policy, param.sched_priority))
+
+    res = set_process_scheduling(40, task_dir=_tasks(tmp_path, [11, 12, 13]), setscheduler=setsched)
+    assert calls == [(11, os.SCHED_FIFO, 40), (13, os.SCHED_FIFO, 40)]
+    assert res.applied and res.threads == 2 and res.priority == 40
+    assert res.message == "SCHED_FIFO priority 40 on all 2 threads of this process"
+
+
+def test_priority_0_puts_every_thread_back_on_normal_scheduling(tmp_path: Path) -> None:
+    calls: list[tuple[int, int, int]] = []
+    res = set_process_scheduling(0, task_dir=_tasks(tmp_path, [5, 6]),
+                                 setscheduler=lambda t, p, s: calls.append((t, p, s.sched_priority)))
+    assert calls == [(5, os.SCHED_OTHER, 0), (6, os.SCHED_OTHER, 0)] and res.applied
+
+
+def test_a_process_that_may_not_use_sched_fifo_is_told_what_it_needs(tmp_path: Path) -> None:
+    def refuse(tid: int, policy: int, param: os.sched_param) -> None:
+        raise PermissionError(1, "Operation not permitted")
+
+    res = set_process_scheduling(20, task_dir=_tasks(tmp_path, [7, 8]), setscheduler=refuse)
+    assert not res.applied and res.threads == 0
+    assert res.message.startswith("realtime_priority 20 not applied (Operation not permitted)")
+    assert "CAP_SYS_NICE" in res.message and "ulimit -r` >= 20" in res.message
+
+
+class _Log:
+    def __init__(self) -> None:
+        self.lines: list[tuple[str, str]] = []
+
+    def info(self, message: str) -> None:
+        self.lines.append(("info", message))
+
+    def warning(self, message: str) -> None:
+        self.lines.append(("warning", message))
+
+
+def test_priority_0_at_start_leaves_the_scheduling_alone() -> None:
+    log = _Log()
+    before = thread_policies()
+    assert apply_at_start(0, log) is None
+    assert log.lines == [] and thread_policies() == before
+
+
+_CHILD = """
+import json, os, threading
+from needle_core.realtime import set_process_scheduling, thread_policies
+stop = threading.Event()
+early = [threading.Thread(target=stop.wait) for _ in range(3)]
+for t in early: t.start()
+res = set_process_scheduling(7)
+late = threading.Thread(target=stop.wait); late.start()  # started by a thread already on SCHED_FIFO
+pol = thread_policies()
+stop.set()
+print(json.dumps({"applied": res.applied, "threads": res.threads, "message": res.message,
+                  "policies": sorted(set(pol.values())), "n": len(pol)}))
+"""
+
+
+def test_a_real_process_has_every_thread_on_sched_fifo_and_a_later_one_inherits_it() -> None:
+    """In a child process (this one keeps its scheduling): its 4 threads are set, a fifth started
+    afterwards by one of them inherits the policy. Where the machine refuses SCHED_FIFO, the
+    refusal is the answer and no thread changed."""
+    import json
+
+    out = subprocess.run([sys.executable, "-c", _CHILD], capture_output=True, text=True, timeout=30, check=True)
+    got = json.loads(out.stdout)
+    if got["applied"]:
+        assert got["threads"] == 4 and got["n"] == 5
+        assert got["policies"] == [[os.SCHED_FIFO, 7]]
+    else:
+        assert "not applied" in got["message"] and got["policies"] == [[os.SCHED_OTHER, 0]]
