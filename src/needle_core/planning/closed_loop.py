@@ -199,6 +199,7 @@ class InsertionController:
         self._pending: PlannedTrajectory | None = None
         self._note = ""
         self._last: Published | None = None
+        self._edge_hint: float | None = None  # where the last unreachable aim's line met the workspace's edge
 
     # ------------------------------------------------------------------ helpers
 
@@ -282,18 +283,27 @@ class InsertionController:
         aim = self._aim_point(obs)
         if not force and float(np.hypot(*(aim - self._aim))) < self.config.correction_deadband_m:
             return None
+        act = self.planner.actuation
+        bounds = act.height_bounds_m()
         try:
-            goal = self.planner.actuation.ik(aim, seed=self._goal_a)
+            if bounds is not None and not bounds[0] <= float(aim[1]) <= bounds[1]:
+                # No solve: it would fail, and a failed solve runs the full solver.
+                raise UnreachableError(f"its height {aim[1]:.6g} m is beyond the tip heights "
+                                       f"{bounds[0]:.6g}..{bounds[1]:.6g} m")
+            goal = act.ik(aim, seed=self._goal_a)
+            self._edge_hint = None
         except UnreachableError as exc:
             # Aim as far toward it as the workspace allows: the target itself is reachable (the
             # goal was planned to it), so the error left is only the part beyond the workspace.
             seed = self._goal_a
-            act = self.planner.actuation
             found = nearest_reachable(lambda xy: act.ik(xy, seed=seed), self.target, aim,
-                                      height_bounds_m=act.height_bounds_m())
+                                      height_bounds_m=bounds, hint=self._edge_hint)
             self._note = f"corrected aim ({aim[0]:.6g}, {aim[1]:.6g}) m unreachable: {exc}"
             if found is None:
+                self._edge_hint = None
                 return None
+            way = float(np.hypot(*(aim - self.target)))
+            self._edge_hint = float(np.hypot(*(found[0] - self.target))) / way if way > 0.0 else None
             aim, goal = found
             self._note += f"; aiming at ({aim[0]:.6g}, {aim[1]:.6g}) m, the nearest reachable point toward it"
             if not force and float(np.hypot(*(aim - self._aim))) < self.config.correction_deadband_m:
@@ -514,15 +524,20 @@ class InsertionController:
 
 
 def nearest_reachable(ik: Callable[[F64], F64], reachable_xy_m: F64, aim_xy_m: F64, *,
-                      halvings: int = 10, height_bounds_m: tuple[float, float] | None = None) -> tuple[F64, F64] | None:
+                      halvings: int = 10, height_bounds_m: tuple[float, float] | None = None,
+                      hint: float | None = None) -> tuple[F64, F64] | None:
     """The point furthest along the line ``reachable_xy_m -> aim_xy_m`` that ``ik`` reaches, and its solution.
 
-    Bisection on the fraction of the way (``halvings`` times: within ``2**-halvings``
-    of the line's length short of the workspace's edge). None if ``ik`` raises
-    UnreachableError at ``reachable_xy_m`` itself. A point whose height lies outside
-    ``height_bounds_m`` (the actuation's ``height_bounds_m()``) counts as unreachable
-    without calling ``ik``: the same answer, as a failed solve runs the full solver (in a
-    closed loop aiming past the workspace's edge, 11 solves took about 5 ms a correction).
+    Bisection on the fraction of the way, to within ``2**-halvings`` of the line's
+    length short of the workspace's edge. None if ``ik`` reaches no point of the line,
+    ``reachable_xy_m`` included (solved only when nothing further is reached). A point
+    whose height lies outside ``height_bounds_m`` (the actuation's ``height_bounds_m()``)
+    counts as unreachable without calling ``ik``: the same answer, as a failed solve runs
+    the full solver (in a closed loop aiming past the workspace's edge, 11 solves took
+    about 5 ms a correction). ``hint``, the fraction the previous search found (a closed
+    loop's aims move little from one correction to the next), brackets the edge first
+    within ``2**-(halvings // 2)`` of it: two solves, then half the halvings, for the same
+    precision. A bracket the edge has left falls back to bisecting what remains.
     """
     def solve(p: F64) -> F64:
         if height_bounds_m is not None and not height_bounds_m[0] <= float(p[1]) <= height_bounds_m[1]:
@@ -531,20 +546,46 @@ def nearest_reachable(ik: Callable[[F64], F64], reachable_xy_m: F64, aim_xy_m: F
         return ik(p)
 
     start, aim = np.asarray(reachable_xy_m, dtype=np.float64), np.asarray(aim_xy_m, dtype=np.float64)
-    try:
-        best = (start, solve(start))
-    except UnreachableError:
-        return None
-    lo, hi = 0.0, 1.0
-    for _ in range(halvings):
-        mid = 0.5 * (lo + hi)
-        p = start + mid * (aim - start)
+
+    def reach(f: float) -> F64 | None:
         try:
-            best = (p, solve(p))
-            lo = mid
+            return solve(start + f * (aim - start))
         except UnreachableError:
+            return None
+
+    lo, hi = 0.0, 1.0
+    best: tuple[float, F64] | None = None
+    if hint is not None and 0.0 < hint < 1.0:
+        step = 2.0 ** -(halvings // 2)
+        q = reach(hint)
+        if q is not None:
+            best, lo = (hint, q), hint
+            up = min(hint + step, 1.0)
+            q = reach(up)
+            if q is None:
+                hi = up
+            else:
+                best, lo = (up, q), up
+        else:
+            hi = hint
+            down = hint - step
+            q = reach(down) if down > 0.0 else None
+            if q is not None:
+                best, lo = (down, q), down
+            elif down > 0.0:
+                hi = down
+    tol = 2.0 ** -halvings * (1.0 + 1e-9)
+    while hi - lo > tol:
+        mid = 0.5 * (lo + hi)
+        q = reach(mid)
+        if q is None:
             hi = mid
-    return best
+        else:
+            best, lo = (mid, q), mid
+    if best is None:
+        q = reach(0.0)
+        return None if q is None else (start, q)
+    return start + best[0] * (aim - start), best[1]
 
 
 PAST_MARGIN_S = 1.0

@@ -240,6 +240,52 @@ def test_the_height_bounds_give_the_same_edge_with_fewer_solves() -> None:
                 act.ik(np.array([x, y]))
 
 
+def test_a_hint_from_the_previous_search_finds_the_same_edge_with_fewer_solves() -> None:
+    """A closed loop's aims move little between corrections: given the fraction found last time,
+    the edge is found to the same 2**-10 of the line in fewer solves (seeded, as the controller
+    solves); a hint the edge has moved away from (either side) still finds it."""
+    from needle_core.planning import Planner, PlannerConfig
+    from needle_core.planning.closed_loop import nearest_reachable
+
+    planner = Planner(config=PlannerConfig(profile="prototype"))
+    act = planner.actuation
+    bounds = act.height_bounds_m()
+    start, aim = np.array([0.235, 0.002]), np.array([0.235, 0.0035])
+    seed = act.ik(start)
+    solves = [0]
+
+    def ik(xy: np.ndarray) -> np.ndarray:
+        solves[0] += 1
+        return act.ik(xy, seed=seed)
+
+    cold = nearest_reachable(ik, start, aim, height_bounds_m=bounds)
+    cold_solves = solves[0]
+    assert cold is not None
+    f_edge = (cold[0][1] - start[1]) / (aim[1] - start[1])
+    line = 2.0 ** -10  # of the way
+    for hint in (f_edge, f_edge + 0.3 * line, f_edge - 0.01, f_edge + 0.2, 0.05, 0.97):
+        solves[0] = 0
+        warm = nearest_reachable(ik, start, aim, height_bounds_m=bounds, hint=hint)
+        assert warm is not None
+        f = (warm[0][1] - start[1]) / (aim[1] - start[1])
+        assert f_edge - line <= f <= f_edge + line, (hint, f, f_edge)
+        act.ik(warm[0])  # reachable
+        if hint == f_edge:
+            assert solves[0] < cold_solves, (solves[0], cold_solves)
+
+
+def test_a_hint_on_an_unreachable_line_still_answers_none() -> None:
+    from needle_core.errors import UnreachableError
+    from needle_core.planning.closed_loop import nearest_reachable
+
+    def ik(xy: np.ndarray) -> np.ndarray:  # a workspace |y| <= 1
+        if abs(xy[1]) > 1.0:
+            raise UnreachableError(f"y {xy[1]} beyond 1")
+        return xy
+
+    assert nearest_reachable(ik, np.array([0.0, 1.5]), np.array([0.0, 2.0]), hint=0.5) is None
+
+
 def test_an_independent_rig_knows_no_height_bounds() -> None:
     from needle_core.planning.actuation import IndependentActuation
 
@@ -476,3 +522,37 @@ def test_the_new_settings_are_validated_naming_the_field_and_the_limit() -> None
             validate_controller_config(ControllerConfig(closed_loop=True, **{field: bad}))
         assert field in str(e.value) and limit in str(e.value)
     validate_controller_config(ControllerConfig(closed_loop=True, correction_deadband_m=0.0, finish_fraction=1.0))
+
+
+def test_a_tip_measured_beyond_the_workspace_aims_at_its_edge_and_each_search_starts_from_the_last(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    """The tracker sees the tip 3 mm below where it is: the corrected aim (0.21, 0.0035) m lies
+    above the tip heights the swim motor reaches (2.9 mm), so no solve is tried for it; the
+    corrections aim at the workspace's edge, each search given the fraction of the way the
+    previous one found; the goal fails naming both points."""
+    from needle_core.planning import closed_loop
+
+    hints: list[float | None] = []
+    found: list[float] = []
+    real = closed_loop.nearest_reachable
+
+    def spy(ik, start, aim, **kw):
+        hints.append(kw.get("hint"))
+        out = real(ik, start, aim, **kw)
+        assert out is not None
+        found.append(float(np.hypot(*(out[0] - start)) / np.hypot(*(aim - start))))
+        return out
+
+    monkeypatch.setattr(closed_loop, "nearest_reachable", spy)
+    rig, outs, t = _run_with_tip(lambda tm, rig: (rig.true_tip(tm) - np.array([0.0, 0.003]), tm), replan_period_s=0.05)
+    o = outs[-1].outcome
+    bounds = PROTO.actuation.height_bounds_m()
+    assert not o.success
+    assert "corrected aim (0.21, 0.0035) m unreachable: its height 0.0035 m is beyond the tip heights" in o.message
+    assert "the nearest reachable point toward it" in o.message
+    assert len(hints) >= 5 and hints[0] is None
+    # every later search started from the fraction the one before it found (the aim barely moves)
+    assert hints[1:] == pytest.approx(found[:-1], abs=1e-12)
+    edge = (bounds[1] - TARGET[1]) / (0.0035 - TARGET[1])
+    assert all(edge - 2.0 ** -10 <= f <= edge for f in found)
+    check_published(rig)
