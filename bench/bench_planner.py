@@ -21,6 +21,12 @@ Figures (milliseconds), each with a baseline measured in the same run:
   controller's ``start`` (the first plan of the same 8 s insertion) plus its
   message; ``correction_over_first_plan`` is the ratio of the p50s.
 
+* ``edge_search.warm_*``: the search for the workspace's edge of a correction aimed past it
+  (``closed_loop.nearest_reachable``, seeded as the controller solves), given the fraction
+  the previous correction's search found, for four aims 0.01-1.5 mm beyond the edge.
+  Baseline: ``edge_search.cold_*``, the same search without it; ``warm_over_cold`` is the
+  ratio of the p50s; ``same_edge`` whether both found the edge to within 2**-10 of the way.
+
 Each entry also gives ``cpu_p50_ms`` (process CPU time per call; for the service
 the client's share only), which a loaded machine distorts less than wall time.
 
@@ -189,8 +195,46 @@ def _service() -> dict[str, Any]:
     return res
 
 
+def _edge_search() -> dict[str, Any]:
+    from needle_core.planning.closed_loop import nearest_reachable
+
+    act = Planner(config=PlannerConfig(profile="prototype")).actuation
+    bounds = act.height_bounds_m()
+    cases = []
+    for aim in ((0.235, 0.0035), (0.21, -0.004), (0.24, 0.0031), (0.235, 0.00291)):
+        a = np.asarray(aim)
+        start = np.array([0.235, 0.002 * np.sign(a[1])])
+        seed = act.ik(start)
+        cases.append((start, a, seed))
+    fractions = []
+    same = True
+    for start, a, seed in cases:
+        cold = nearest_reachable(lambda xy: act.ik(xy, seed=seed), start, a, height_bounds_m=bounds)
+        assert cold is not None
+        f = float(np.hypot(*(cold[0] - start)) / np.hypot(*(a - start)))
+        warm = nearest_reachable(lambda xy: act.ik(xy, seed=seed), start, a, height_bounds_m=bounds, hint=f)
+        assert warm is not None
+        fw = float(np.hypot(*(warm[0] - start)) / np.hypot(*(a - start)))
+        same = same and abs(fw - f) <= 2.0 ** -10
+        fractions.append(f)
+
+    def search(hinted: bool) -> Callable[[], Any]:
+        def go() -> None:
+            for (start, a, seed), f in zip(cases, fractions):
+                nearest_reachable(lambda xy: act.ik(xy, seed=seed), start, a, height_bounds_m=bounds,
+                                  hint=f if hinted else None)
+        return go
+
+    cold_t, warm_t = _time(search(False), 40), _time(search(True), 40)
+    per = lambda ts: ([x / len(cases) for x in ts[0]], [x / len(cases) for x in ts[1]])  # noqa: E731
+    res: dict[str, Any] = {"cold": _percentiles(per(cold_t)), "warm": _percentiles(per(warm_t))}
+    res["warm_over_cold"] = res["warm"]["p50_ms"] / res["cold"]["p50_ms"]
+    res["same_edge"] = same
+    return res
+
+
 def run() -> dict[str, Any]:
-    return {"inproc": _inproc(), "correction": _correction(), "service": _service()}
+    return {"inproc": _inproc(), "correction": _correction(), "edge_search": _edge_search(), "service": _service()}
 
 
 if __name__ == "__main__":
