@@ -556,3 +556,33 @@ def test_a_tip_measured_beyond_the_workspace_aims_at_its_edge_and_each_search_st
     edge = (bounds[1] - TARGET[1]) / (0.0035 - TARGET[1])
     assert all(edge - 2.0 ** -10 <= f <= edge for f in found)
     check_published(rig)
+
+
+def test_each_correction_sizes_its_joint_knots_as_the_previous_one_predicted(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Corrections 5 ms apart map nearly the same motion: sized by the previous correction's
+    prediction, the joint knots of almost every correction are right at the first subdivision
+    (without it, 9 in 10 took a second pass), and every published trajectory stays within
+    HERMITE_TOL of the mechanism (check_published)."""
+    from needle_core.planning import strategies
+
+    passes: list[int] = [0]
+    real = strategies._subdivide
+
+    def counted(*args, **kwargs):
+        passes[0] += 1
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(strategies, "_subdivide", counted)
+    per_step: list[int] = []
+
+    def tip_at(t, rig):
+        per_step.append(passes[0])
+        passes[0] = 0
+        return rig.true_tip(t) + np.array([0.0, 1e-4 * np.sin(t * 20.0)]), t
+
+    rig, outs, t = _run_with_tip(tip_at, replan_period_s=0.02, correction_deadband_m=0.0)
+    assert outs[-1].outcome.success, outs[-1].outcome.message
+    corrections = [n for n in per_step[2:] if n > 0]
+    assert len(corrections) >= 50
+    assert sum(n == 1 for n in corrections) >= 0.9 * len(corrections), corrections
+    check_published(rig)
