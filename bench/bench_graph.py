@@ -280,7 +280,10 @@ def _loop_rig(graph: Any, log_dir: Path, *, replan_period_s: float, realtime_pri
     from rig_harness import Rig, with_params
 
     specs = []
-    for s in graph_spec(profile="prototype", backend="sim", realtime_priority=realtime_priority):
+    # The driver at the same priority as the rest (the launcher puts it above them by default):
+    # the normal-scheduling run is then the graph on normal scheduling only.
+    for s in graph_spec(profile="prototype", backend="sim", realtime_priority=realtime_priority,
+                        driver_realtime_priority=realtime_priority):
         if s.name == "planner":
             s = with_params(s, control_rate_hz=200.0, replan_period_s=replan_period_s, **planner)
         elif s.name == "tissue_sim":

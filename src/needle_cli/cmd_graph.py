@@ -57,7 +57,11 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p.add_argument("--log-dir", default=None, help="where each node's output goes (default out/logs/<time>)")
     p.add_argument("--realtime-priority", type=_priority, default=0, metavar="N",
                    help="start every node on SCHED_FIFO at priority N (1..99; needs root, CAP_SYS_NICE or "
-                        "ulimit -r, else each node warns and runs as usual); 0 (default): normal scheduling")
+                        "ulimit -r, else each node warns and runs as usual); 0 (default): normal scheduling; "
+                        "the driver has its own")
+    p.add_argument("--driver-realtime-priority", type=_priority, default=None, metavar="N",
+                   help="the driver's SCHED_FIFO priority, above the rest so that its e-stop and step stream run "
+                        "when due (default 60; 0: normal scheduling)")
     p.set_defaults(func=_up)
 
     p = sub.add_parser("plan", help="plan an insertion (/needle/plan); nothing moves")
@@ -105,11 +109,14 @@ def _up(args: argparse.Namespace) -> int:
         record=args.record,
         thrust_model=args.thrust_model,
         realtime_priority=args.realtime_priority,
+        **({} if args.driver_realtime_priority is None else {"driver_realtime_priority": args.driver_realtime_priority}),
     )
     log_dir = Path(args.log_dir or f"out/logs/{time.strftime('%Y%m%d-%H%M%S')}")
     launcher = Launcher(specs, log_dir=log_dir)
     launcher.install_signal_handlers()
-    rt = f"; SCHED_FIFO priority {args.realtime_priority}" if args.realtime_priority else ""
+    driver = next(sp for sp in specs if sp.name == "driver")
+    rt = (f"; SCHED_FIFO priority {args.realtime_priority}" if args.realtime_priority else "") + (
+        f"; driver on SCHED_FIFO {driver.params['realtime_priority']}" if driver.params.get("realtime_priority") else "")
     print(f"needle up: profile {args.profile}, backend {args.backend}{rt}; node logs in {log_dir}")
     try:
         launcher.start()

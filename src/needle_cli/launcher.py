@@ -66,6 +66,15 @@ def param_args(params: Mapping[str, Any]) -> list[str]:
     return out
 
 
+DRIVER_REALTIME_PRIORITY = 60
+"""The driver's ``SCHED_FIFO`` priority in a launched graph: above the rest of the graph (which
+``realtime_priority`` may raise to ros2_control's 50), so that its e-stop, watchdog and step
+stream run when it asks, whatever else is busy. On normal scheduling, under a flood of
+trajectories that kept both cores busy, the e-stop took effect 74-148 ms after the call in 4 of
+20 runs of ``tests/faults/test_estop_load.py`` (bound 50 ms): the driver's main thread, holding
+the interpreter, waited for the CPU, and the e-stop thread waited for it (docs/reliability.md)."""
+
+
 def graph_spec(
     *,
     profile: str,
@@ -79,14 +88,17 @@ def graph_spec(
     liveliness_lease_s: float = 0.05,
     lead_s: float = 0.3,
     realtime_priority: int = 0,
+    driver_realtime_priority: int = DRIVER_REALTIME_PRIORITY,
 ) -> list[NodeSpec]:
     """The rig's nodes in start order. With ``backend='sim'`` the simulated
     hardware and the tissue simulation are included. ``realtime_priority`` > 0
-    starts every node of the graph (the recorder excepted) on ``SCHED_FIFO`` at that
-    priority (``needle_core.realtime``)."""
-    problem = priority_problem(realtime_priority)
-    if problem:
-        raise ValueError(problem)
+    starts every node of the graph but the driver (and the recorder) on ``SCHED_FIFO``
+    at that priority (``needle_core.realtime``); ``driver_realtime_priority`` > 0 starts
+    the driver so (0: normal scheduling)."""
+    for name, value in (("realtime_priority", realtime_priority), ("driver_realtime_priority", driver_realtime_priority)):
+        problem = priority_problem(value, name=name)
+        if problem:
+            raise ValueError(problem)
     specs: list[NodeSpec] = []
     if record:
         needle = PREFIX / "bin" / "needle"
@@ -148,10 +160,9 @@ def graph_spec(
             ("service:/needle/plan", "action:/needle/insert"),
         )
     )
-    if realtime_priority:
-        specs = [s if s.name == "recorder" else replace(s, params={**s.params, PARAMETER_NAME: realtime_priority})
-                 for s in specs]
-    return specs
+    prio = {s.name: realtime_priority for s in specs if s.name != "recorder"}
+    prio["driver"] = driver_realtime_priority
+    return [replace(s, params={**s.params, PARAMETER_NAME: prio[s.name]}) if prio.get(s.name) else s for s in specs]
 
 
 def _pdeathsig() -> None:
