@@ -56,9 +56,9 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p.add_argument("--thrust-model", choices=("torque", "thesis_literal"), default=None)
     p.add_argument("--log-dir", default=None, help="where each node's output goes (default out/logs/<time>)")
     p.add_argument("--realtime-priority", type=_priority, default=0, metavar="N",
-                   help="start every node on SCHED_FIFO at priority N (1..99; needs root, CAP_SYS_NICE or "
-                        "ulimit -r, else each node warns and runs as usual); 0 (default): normal scheduling; "
-                        "the driver has its own")
+                   help="start every node but the driver (which has its own) on SCHED_FIFO at priority N "
+                        "(1..99; needs root, CAP_SYS_NICE or ulimit -r, else each node warns and runs as usual); "
+                        "0 (default): normal scheduling")
     p.add_argument("--driver-realtime-priority", type=_priority, default=None, metavar="N",
                    help="the driver's SCHED_FIFO priority, above the rest so that its e-stop and step stream run "
                         "when due (default 60; 0: normal scheduling)")
