@@ -233,9 +233,6 @@ class DriverNode(LifecycleNode):
             description=realtime.PARAMETER_TEXT, read_only=True,
             integer_range=[IntegerRange(from_value=0, to_value=realtime.PRIORITY_MAX, step=1)]))
         self.realtime_priority = self.get_parameter(realtime.PARAMETER_NAME).value
-        problem = realtime.priority_problem(self.realtime_priority)
-        if problem:
-            raise NeedleError(problem)
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.core: DriverCore | None = None
         # Open-loop motors keep their position across cleanup/configure of this node.

@@ -210,9 +210,6 @@ class PlannerNode(Node):
             if reason:
                 raise NeedleError(reason)
         self.realtime_priority = self.get_parameter(realtime.PARAMETER_NAME).value
-        reason = realtime.priority_problem(self.realtime_priority)
-        if reason:
-            raise NeedleError(reason)
         self._values = values
         self._planner = self._make_planner(values)
         self._lock = threading.Lock()

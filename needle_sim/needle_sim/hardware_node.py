@@ -145,9 +145,6 @@ class HardwareSimNode(Node):
             if problem:
                 raise NeedleError(problem)
         self.realtime_priority = self.get_parameter(realtime.PARAMETER_NAME).value
-        problem = realtime.priority_problem(self.realtime_priority)
-        if problem:
-            raise NeedleError(problem)
         self.config = HardwareSimConfig(**values)
         profile = load_profile(self.config.profile)
         tm = None if self.config.thrust_model == "profile" else self.config.thrust_model

@@ -138,9 +138,6 @@ class TissueSimNode(Node):
             integer_range=[IntegerRange(from_value=0, to_value=realtime.PRIORITY_MAX, step=1)]))
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.realtime_priority = self.get_parameter(realtime.PARAMETER_NAME).value
-        problem = realtime.priority_problem(self.realtime_priority)
-        if problem:
-            raise NeedleError(problem)
         values = {n: self.get_parameter(n).value for n in _TEXT}
         self.config = TissueNodeConfig(**values)
         self.runner = TissueRunner(self.config)
