@@ -96,12 +96,17 @@ PARAMETERS: dict[str, tuple[Any, str, Any]] = {
                             "(the driver); '' = count subscribers only", None),
     "mode": ("open_loop", "default loop; a goal with closed_loop=true always runs closed loop", MODES),
     "default_strategy": ("cubic", "strategy used when a request's strategy is ''", STRATEGIES),
+    "compensate_backlash": (True, "closed loop, coupled rigs: model the swim motor's play (mechanism "
+                            "backlash_rad) in each correction; false: the rigid mechanism", None),
 }
 
 
 def _descriptor(name: str) -> ParameterDescriptor:
     default, text, rng = PARAMETERS[name]
-    if isinstance(default, int) and not isinstance(default, bool):
+    if isinstance(default, bool):
+        return ParameterDescriptor(name=name, type=ParameterType.PARAMETER_BOOL, description=text,
+                                   dynamic_typing=True)
+    if isinstance(default, int):
         lo, hi = rng
         return ParameterDescriptor(
             name=name, type=ParameterType.PARAMETER_INTEGER, description=text, dynamic_typing=True,
@@ -125,7 +130,9 @@ def check_parameter(name: str, value: Any) -> str | None:
     if name not in PARAMETERS:
         return None
     default, _, rng = PARAMETERS[name]
-    if isinstance(default, int) and not isinstance(default, bool):
+    if isinstance(default, bool):
+        return None if isinstance(value, bool) else f"{name}: got {value!r}, expected true or false"
+    if isinstance(default, int):
         if isinstance(value, bool) or not isinstance(value, int):
             return f"{name}: got {value!r}, expected an integer"
         lo, hi = rng
@@ -160,7 +167,8 @@ class PlannerNode(Node):
     replan_period_s (0.2), goal_tolerance_m (5e-4), correction_deadband_m (1e-6), stale_pose_timeout_s (0.5),
     max_hold_s (2.0), splice_lead_s (0.1), liveliness_lease_s (0.05), settle_timeout_s (3.0), consumer_timeout_s (3.0),
     min_trajectory_subscribers (1),
-    mode (open_loop | closed_loop), default_strategy (cubic | spline | wave | min_energy).
+    mode (open_loop | closed_loop), default_strategy (cubic | spline | wave | min_energy),
+    compensate_backlash (true).
     Ranges in ``PARAMETERS``; a rejected set names the parameter and the limit.
     realtime_priority (0; read-only): 1..99 puts every thread of the process on ``SCHED_FIFO`` at
     that priority once at start (``needle_core.realtime``); 0 keeps the scheduling it was started with.
@@ -602,7 +610,7 @@ class PlannerNode(Node):
             closed_loop=closed, replan_period_s=v["replan_period_s"], goal_tolerance_m=v["goal_tolerance_m"],
             stale_pose_timeout_s=v["stale_pose_timeout_s"], splice_lead_s=v["splice_lead_s"],
             max_hold_s=v["max_hold_s"], settle_timeout_s=v["settle_timeout_s"],
-            correction_deadband_m=v["correction_deadband_m"],
+            correction_deadband_m=v["correction_deadband_m"], compensate_backlash=v["compensate_backlash"],
         )
         planner = self._planner
         gate = threading.Event()

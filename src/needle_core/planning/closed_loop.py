@@ -42,9 +42,10 @@ from typing import Callable, NamedTuple
 import numpy as np
 from numpy.typing import NDArray
 
-from ..errors import InputError, NeedleError, UnreachableError
+from ..errors import InputError, MechanismError, NeedleError, UnreachableError
 from ..trajectory import HermiteTrajectory, Trajectory, splice
 from .plan import Planner, violation_text
+from .play import ObservedPlay, carry, engaging_motor_angle
 from ..actuation_validate import TrajectoryBounds
 from .splicing import blend, shift, stop_trajectory
 from .strategies import PlannedTrajectory, joint_hermite, joint_hermite_sized
@@ -67,6 +68,9 @@ F64 = NDArray[np.float64]
 
 MIN_KNOT_GAP_S = TrajectoryBounds().min_interval_s
 """No two points of a correction closer than this (s): the driver refuses them (its minimum interval)."""
+
+PLAY_SAMPLE_S = 0.002
+"""The plan's motor path is sampled this often (s) to carry the links through the play."""
 
 
 class Phase(str, Enum):
@@ -107,6 +111,13 @@ class ControllerConfig:
         Closed loop, after the plan's own end: corrections go on while the measured
         tip is off by more than this fraction of ``goal_tolerance_m``, and the goal
         reports success before its hard end only once the tip, at rest, is within it.
+    compensate_backlash : bool
+        Coupled rigs whose joint states show the links: the plan's tip is taken with the
+        links where the joint state shows them, carried through the swim motor's play, and
+        each correction ends the motor half the play beyond the links' goal, on the side it
+        pushes from; the play is the one seen, at most the profile's
+        ``mechanism.backlash_rad`` (``needle_core.planning.play``). False: the rigid
+        mechanism throughout.
     """
 
     closed_loop: bool
@@ -119,6 +130,7 @@ class ControllerConfig:
     min_correction_s: float = 0.3
     correction_deadband_m: float = 1e-6
     finish_fraction: float = 0.25
+    compensate_backlash: bool = True
 
 
 class Observation(NamedTuple):
@@ -201,6 +213,14 @@ class InsertionController:
         self._last: Published | None = None
         self._edge_hint: float | None = None  # where the last unreachable aim's line met the workspace's edge
         self._knots_hint: int | None = None  # sub-intervals the last correction's joint knots predicted
+        prof = planner.profile
+        backlash = prof.mechanism.backlash_rad if prof.coupled else 0.0
+        # The swim motor's play the joint states show (None: not followed).
+        self._play = ObservedPlay(max_half_rad=backlash, min_half_rad=2.0 * prof.swim.units_per_step) \
+            if config.compensate_backlash and backlash > 0.0 else None
+        self._step_rad = prof.swim.units_per_step if prof.coupled else 0.0
+        # The last joint state's time (s), links (as a motor angle, rad) and their gap from the motor (rad).
+        self._links: tuple[float, float, float] | None = None
 
     # ------------------------------------------------------------------ helpers
 
@@ -275,14 +295,89 @@ class InsertionController:
         if obs.tip_xy_m is None or obs.q is None:
             return self._aim
         t_meas = obs.tip_t_s if obs.tip_t_s is not None else obs.t_s
-        model_error = np.asarray(obs.tip_xy_m) - self.planner.tip_xy(self._planned_q(t_meas))
+        model_error = np.asarray(obs.tip_xy_m) - self.planner.tip_xy(self._plan_q_through_play(t_meas, obs))
         return self.target - model_error
+
+    def _motor_at(self, t_s: F64) -> F64:
+        """The running plan's swim-motor angles (rad) at the times ``t_s`` (N,)."""
+        assert self._act is not None
+        return np.asarray(self._act.sample(t_s).q, dtype=np.float64).reshape(-1, 2)[:, 1]
+
+    def _links_at(self, t_s: float) -> float | None:
+        """The links (as a motor angle) at ``t_s``: the last joint state's, carried along the
+        plan's motor path through the play seen; None when no play is seen."""
+        half = self._half_play_rad()
+        if half == 0.0 or self._links is None or self._act is None:
+            return None  # no play seen: the rigid mechanism
+        t_q, links, _ = self._links
+        if t_s <= t_q:
+            return links
+        n = max(1, math.ceil((t_s - t_q) / PLAY_SAMPLE_S))
+        return carry(links, self._motor_at(np.linspace(t_q, t_s, n + 1)[1:]), half)
+
+    def _half_play_rad(self) -> float:
+        """The half-play to carry the links with: the largest seen (capped at the profile's whole
+        play), or the last joint state's gap if larger (a play beyond the cap is not cut short)."""
+        if self._play is None or self._links is None:
+            return 0.0
+        half = self._play.half_rad
+        return max(half, self._links[2]) if half > 0.0 else 0.0
+
+    def _observe_links(self, obs: Observation) -> None:
+        """Take the links' angle from the joint state (the play's followed only if it shows one)."""
+        if self._play is None or obs.q is None or self._act is None:
+            return
+        t_q = obs.q_t_s if obs.q_t_s is not None else obs.t_s
+        if self._links is not None and t_q <= self._links[0]:
+            return
+        try:
+            links = float(self.planner.actuation.from_joints(obs.q)[1])
+        except MechanismError:
+            return
+        motor = float(self._motor_at(np.array([t_q]))[0])
+        self._play.observe(motor_rad=motor, links_rad=links)
+        self._links = (t_q, links, abs(motor - links))
+
+    def _plan_q_through_play(self, t_s: float, obs: Observation) -> F64:
+        """The plan's joints at ``t_s``: its stage, and the links where the joint state shows
+        them carried along its motor path (the rigid mechanism where no play is followed)."""
+        self._observe_links(obs)
+        links = self._links_at(t_s)
+        if links is None or self._act is None:
+            return self._planned_q(t_s)
+        stage = float(self._act.sample(t_s).q[0])
+        q, _ = self.planner.actuation.to_joints(np.array([[stage, links]]), np.zeros((1, 2)))
+        return np.asarray(q[0], dtype=np.float64)
+
+    def _engaged(self, goal: F64, ts: float) -> F64:
+        """The actuator goal whose motor angle leaves the links at ``goal``'s through the play,
+        judged from where the running plan puts the motor and the links at the splice ``ts``."""
+        links = self._links_at(ts)
+        half = self._half_play_rad()
+        if links is None:
+            return goal
+        motor = float(self._motor_at(np.array([ts]))[0])
+        m = engaging_motor_angle(float(goal[1]), motor_rad=motor, output_rad=links, half_rad=half,
+                                 reverse_deadband_rad=self._step_rad)
+        lim = self.planner.actuation.limits
+        return np.array([goal[0], min(max(m, lim.position_min[1]), lim.position_max[1])])
+
+    def _unchanged(self, aim: F64, goal: F64, ts: float) -> bool:
+        """Nothing to correct: the aim moved less than ``correction_deadband_m`` and the motor
+        need not end elsewhere for the play (by half a step or more) to reach the links' ``goal``."""
+        if float(np.hypot(*(aim - self._aim))) >= self.config.correction_deadband_m:
+            return False
+        if self._play is None or self._act is None:
+            return True
+        end = float(self._act.sample(self._act.tf_s).q[1])
+        return abs(float(self._engaged(goal, ts)[1]) - end) < 0.5 * self._step_rad
 
     def _retarget(self, obs: Observation, *, force: bool) -> Published | None:
         """Blend toward the actuators of the corrected aim point; None when nothing changes."""
         assert self._act is not None and self._goal_a is not None
         aim = self._aim_point(obs)
-        if not force and float(np.hypot(*(aim - self._aim))) < self.config.correction_deadband_m:
+        ts = obs.t_s + self.config.splice_lead_s
+        if not force and self._unchanged(aim, self._goal_a, ts):
             return None
         act = self.planner.actuation
         bounds = act.height_bounds_m()
@@ -307,13 +402,12 @@ class InsertionController:
             self._edge_hint = float(np.hypot(*(found[0] - self.target))) / way if way > 0.0 else None
             aim, goal = found
             self._note += f"; aiming at ({aim[0]:.6g}, {aim[1]:.6g}) m, the nearest reachable point toward it"
-            if not force and float(np.hypot(*(aim - self._aim))) < self.config.correction_deadband_m:
+            if not force and self._unchanged(aim, goal, ts):
                 return None
-        ts = obs.t_s + self.config.splice_lead_s
         # Forced (resuming after a hold): the rest takes the time the plan had left at the hold.
         rest_s = self._left_at_hold_s if force else 0.0
         te = max(self._end_s, ts + self.config.min_correction_s, ts + rest_s)
-        delta = goal - np.asarray(self._act.sample(max(te, self._act.tf_s)).q)
+        delta = self._engaged(goal, ts) - np.asarray(self._act.sample(max(te, self._act.tf_s)).q)
         for _ in range(8):
             new = blend(self._act, t_splice_s=ts, t_end_s=te, delta=delta, min_gap_s=MIN_KNOT_GAP_S)
             # Sized as the previous correction's knots predicted: the first subdivision then

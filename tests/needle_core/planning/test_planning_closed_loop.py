@@ -586,3 +586,62 @@ def test_each_correction_sizes_its_joint_knots_as_the_previous_one_predicted(mon
     assert len(corrections) >= 50
     assert sum(n == 1 for n in corrections) >= 0.9 * len(corrections), corrections
     check_published(rig)
+
+
+# ----------------------------------------------------------------------------- the swim motor's play
+
+BACKLASH_RAD = PROTO.profile.mechanism.backlash_rad
+
+
+def run_with_play(scale: float, *, compensate: bool, target: np.ndarray = TARGET):
+    """A 2 s closed-loop goal on a rig whose links follow the swim motor through ``scale`` times
+    the profile's play (as hardware_sim's do), corrections every 20 ms; the true tip's heights."""
+    rig = IdealRig(PROTO.profile.geometry.lengths_m, PROTO.home_q(), actuation=PROTO.actuation,
+                   backlash_rad=scale * BACKLASH_RAD)
+    ctrl = InsertionController(planner=PROTO, target_xy_m=target, duration_s=2.0, strategy="",
+                               config=ControllerConfig(closed_loop=True, replan_period_s=0.02,
+                                                       compensate_backlash=compensate))
+    t, heights = 0.0, []
+    outs = [ctrl.start(rig.observe(t))]
+    rig.accept(outs[-1].publish)
+    while outs[-1].outcome is None and t < 20.0:
+        t = round(t + DT, 10)
+        outs.append(ctrl.step(rig.observe(t)))
+        rig.accept(outs[-1].publish)
+        heights.append(float(rig.true_tip(t)[1]))
+    return rig, outs[-1].outcome, np.array(heights), t
+
+
+@pytest.mark.parametrize("scale", [0.5, 1.0, 2.0])
+def test_with_the_swim_motors_play_the_goal_ends_with_its_plan_and_never_overshoots(scale: float) -> None:
+    # Rigid model: the dead band reads as an error each correction adds to the aim again, so the
+    # tip overshoots once the slack is taken up and the goal ends well after its 2 s plan.
+    rig, o, heights, t = run_with_play(scale, compensate=True)
+    _, o_rigid, heights_rigid, _ = run_with_play(scale, compensate=False)
+    assert o is not None and o.success and o_rigid is not None and o_rigid.success, (o, o_rigid)
+    assert np.hypot(*(rig.true_tip(t) - TARGET)) < 0.1 * ControllerConfig(closed_loop=True).goal_tolerance_m
+    assert o.duration_s <= 2.0 + 0.1  # the plan's 2 s, plus the first splice and a tick
+    assert o_rigid.duration_s >= o.duration_s + 0.3
+    assert heights.max() <= TARGET[1] + 1e-6  # approached from below, not passed
+    check_published(rig)
+
+
+def test_joint_states_without_play_give_the_same_corrections_either_way() -> None:
+    # The rig's joint states are the commands (no play shown): nothing to compensate, so the
+    # trajectories are those of the rigid model, with the tip offset corrected as before.
+    runs = []
+    for compensate in (True, False):
+        rig = IdealRig(PROTO.profile.geometry.lengths_m, PROTO.home_q(), offset_m=(0.0, 0.001))
+        ctrl = InsertionController(planner=PROTO, target_xy_m=TARGET, duration_s=2.0, strategy="",
+                                   config=ControllerConfig(closed_loop=True, compensate_backlash=compensate))
+        t, out = 0.0, ctrl.start(rig.observe(0.0))
+        rig.accept(out.publish)
+        while out.outcome is None and t < 15.0:
+            t = round(t + DT, 10)
+            out = ctrl.step(rig.observe(t))
+            rig.accept(out.publish)
+        runs.append(rig.running)
+    assert len(runs[0]) == len(runs[1]) > 1
+    for a, b in zip(*runs):
+        assert a.t0_s == b.t0_s
+        np.testing.assert_array_equal(a.joints.knot_q, b.joints.knot_q)
