@@ -414,7 +414,7 @@ class InsertionController:
             # usually holds (it took a second pass in 9 of 10 corrections without).
             joints, self._knots_hint = joint_hermite_sized(self.planner.actuation, new, t0_s=ts, tf_s=new.tf_s,
                                                            n_hint=self._knots_hint)
-            viol = self.planner.violations(joints, new)
+            viol = self.planner.violations(joints, new, t0_s=ts)
             if not viol:
                 break
             if any(v.kind == "position" for v in viol):

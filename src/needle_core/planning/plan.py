@@ -33,7 +33,8 @@ from numpy.typing import ArrayLike, NDArray
 from ..errors import InputError, LimitError, MechanismError, NeedleError, UnreachableError
 from ..kinematics import tip_position
 from ..profiles import RigProfile, load_profile
-from ..trajectory import LimitViolation, RestToRestCubic, Trajectory, check_limits
+from ..actuation_validate import segment_peaks
+from ..trajectory import HermiteTrajectory, LimitViolation, RestToRestCubic, Trajectory, check_limits
 from .actuation import Actuation, CoupledActuation, actuation_for
 from .strategies import STRATEGIES, PlannedTrajectory, build
 
@@ -169,13 +170,18 @@ class Planner:
 
     # ------------------------------------------------------------------ limits
 
-    def violations(self, planned_joints: Trajectory, actuator: Trajectory) -> list[LimitViolation]:
-        """Joint-limit violations of the published knots, then actuator-limit ones (coupled only)."""
+    def violations(self, planned_joints: HermiteTrajectory, actuator: Trajectory, *,
+                   t0_s: float = 0.0) -> list[LimitViolation]:
+        """Joint-limit violations of the published knots, then actuator-limit ones (coupled only),
+        then the swim motor's as the driver rebuilds it from the knots (``planned_joints``'s knot
+        times are ``t0_s`` later on ``actuator``'s clock)."""
         out = check_limits(planned_joints, limits=self.profile.limits, names=self.profile.joint_names)
         if isinstance(self.actuation, CoupledActuation):
             act = _cubic_violations(actuator, self.actuation) if isinstance(actuator, RestToRestCubic) else (
                 check_limits(actuator, limits=self.actuation.limits, names=self.actuation.names))
             out += [v for v in act if v.joint != "insertion"]
+            if not any(v.joint == "swim_motor" for v in out):
+                out += _knot_motor_violations(planned_joints, actuator, self.actuation, t0_s=t0_s)
         return out
 
     def default_duration(self, start_xy: F64, target_xy: F64) -> float:
@@ -274,3 +280,37 @@ class Planner:
         if worst > self.profile.mechanism.tolerance_rad:
             raise MechanismError(f"planned knots are {worst:.3g} rad from the mechanism")
         return worst
+
+
+KNOT_MOTOR_MARGIN = 0.99
+"""The swim motor's rate and acceleration on the published knots are kept within this share of
+its limits: the driver rebuilds them from the joint knots through the mechanism's inverse, which
+agrees with the actuator samples to the mechanism's tolerance only."""
+
+
+def _knot_motor_violations(joints: HermiteTrajectory, actuator: Trajectory, actuation: CoupledActuation, *,
+                           t0_s: float) -> list[LimitViolation]:
+    """The swim motor's peak rate and acceleration on the cubic Hermite through its angle and rate
+    at the published knots, as the driver runs it (``needle_core.actuation.to_actuator_tracks``).
+
+    Between the knots the driver's motor path is not the actuator trajectory: the knots are spaced
+    for the joints' position tolerance, and the links move about 1/72 as far as the motor, so a
+    fast motor move on sparse knots can ask the motor for more acceleration than the trajectory
+    itself does (a correction that turned the motor through the mechanism's play was refused
+    by the driver at 2730 steps/s^2 against 2000 in a make soak).
+    """
+    t = np.asarray(joints.knot_t_s, dtype=np.float64)
+    if t.size < 2:
+        return []
+    s = actuator.sample(t0_s + t)
+    phi = np.asarray(s.q, dtype=np.float64).reshape(t.size, -1)[:, 1:2]
+    rate = np.asarray(s.qd, dtype=np.float64).reshape(t.size, -1)[:, 1:2]
+    _, _, speed, accel = segment_peaks(t, phi, rate)
+    lim = actuation.limits
+    out = []
+    for kind, value, limit in (("velocity", float(speed[0]), float(lim.velocity_max[1])),
+                               ("acceleration", float(accel[0]), float(lim.acceleration_max[1]))):
+        allowed = KNOT_MOTOR_MARGIN * limit
+        if value > allowed:
+            out.append(LimitViolation("swim_motor", kind, t0_s, value, allowed, value - allowed))
+    return out

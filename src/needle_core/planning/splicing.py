@@ -73,7 +73,7 @@ def stop_trajectory(planner: Planner, act: Trajectory, *, t_s: float) -> Hermite
         stop = HermiteTrajectory(np.array([t_s, t_s + tf]), np.vstack((s.q, s.q + 0.5 * tf * s.qd)),
                                  np.vstack((s.qd, 0.0 * s.qd)))
         joints = joint_hermite(planner.actuation, stop, t0_s=t_s, tf_s=t_s + tf)
-        return stop, planner.violations(joints, stop)
+        return stop, planner.violations(joints, stop, t0_s=t_s)
 
     tf = max(float(np.max(np.abs(s.qd) / (0.8 * amax))), 0.05)
     stop, viol = make(tf)

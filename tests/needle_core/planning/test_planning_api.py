@@ -146,3 +146,34 @@ def test_knot_hint_from_previous_plans_keeps_the_rebuild_within_1e9() -> None:
         t = np.linspace(0.0, p.duration_s, 20001)
         exact = _theta(planner.profile, p.actuator.sample(t).q[:, 1])
         assert np.max(np.abs(p.joints.sample(t).q[:, 1:] - exact)) < 1e-9
+
+
+def test_the_swim_motor_is_checked_on_the_published_knots_as_the_driver_rebuilds_it() -> None:
+    # A motor move of 1.2 rad in 0.3 s from rest to rest as two constant accelerations of
+    # 4 D / T^2 = 53.3 rad/s^2 (within the 62.8 rad/s^2 of 2000 steps/s^2). Published on its
+    # two end knots only, the driver runs the cubic Hermite through them, whose acceleration is
+    # 6 D / T^2 = 80 rad/s^2 at both ends: over the limit, though the trajectory is not.
+    from needle_core.actuation import to_actuator_tracks, track_peaks
+    from needle_core.actuation_validate import JointTrajectoryData
+    from needle_core.planning.strategies import joint_hermite
+    from needle_core.trajectory import HermiteTrajectory
+
+    act = PROTO.actuation
+    d, t = 1.2, 0.3
+    motor = HermiteTrajectory(np.array([0.0, t / 2, t]), np.array([[0.0, -0.6], [0.0, 0.0], [0.0, 0.6]]),
+                              np.array([[0.0, 0.0], [0.0, 2 * d / t], [0.0, 0.0]]))
+    assert check_limits(motor, limits=act.limits, names=act.names) == []
+    ends = motor.sample(np.array([0.0, t]))
+    q, qd = act.to_joints(np.asarray(ends.q), np.asarray(ends.qd))
+    sparse = HermiteTrajectory(np.array([0.0, t]), q, qd)
+    swim = [v for v in PROTO.violations(sparse, motor) if v.joint == "swim_motor"]
+    assert [v.kind for v in swim] == ["acceleration"]
+    assert swim[0].value == pytest.approx(6 * d / t**2, rel=1e-9)
+    # The same value as the driver's own rebuild from the joint knots (steps/s^2).
+    tracks = to_actuator_tracks(JointTrajectoryData(PROTO.profile.joint_names, sparse.knot_t_s, sparse.knot_q,
+                                                    sparse.knot_qd), profile=PROTO.profile, mechanism=act.mechanism)
+    _, accel_steps = track_peaks(tracks["swim"])
+    assert accel_steps * PROTO.profile.swim.units_per_step == pytest.approx(6 * d / t**2, rel=1e-6)
+    # On the knots the planner itself places, the rebuild stays within the limit.
+    dense = joint_hermite(act, motor, t0_s=0.0, tf_s=t)
+    assert [v for v in PROTO.violations(dense, motor) if v.joint == "swim_motor"] == []
