@@ -33,7 +33,6 @@ from numpy.typing import ArrayLike, NDArray
 from ..errors import InputError, LimitError, MechanismError, NeedleError, UnreachableError
 from ..kinematics import tip_position
 from ..profiles import RigProfile, load_profile
-from ..actuation_validate import segment_peaks
 from ..trajectory import HermiteTrajectory, LimitViolation, RestToRestCubic, Trajectory, check_limits
 from .actuation import Actuation, CoupledActuation, actuation_for
 from .strategies import STRATEGIES, PlannedTrajectory, build
@@ -303,14 +302,33 @@ def _knot_motor_violations(joints: HermiteTrajectory, actuator: Trajectory, actu
     if t.size < 2:
         return []
     s = actuator.sample(t0_s + t)
-    phi = np.asarray(s.q, dtype=np.float64).reshape(t.size, -1)[:, 1:2]
-    rate = np.asarray(s.qd, dtype=np.float64).reshape(t.size, -1)[:, 1:2]
-    _, _, speed, accel = segment_peaks(t, phi, rate)
+    phi = np.asarray(s.q, dtype=np.float64).reshape(t.size, -1)[:, 1]
+    rate = np.asarray(s.qd, dtype=np.float64).reshape(t.size, -1)[:, 1]
+    speed, accel = _hermite_rate_peaks(t, phi, rate)
     lim = actuation.limits
     out = []
-    for kind, value, limit in (("velocity", float(speed[0]), float(lim.velocity_max[1])),
-                               ("acceleration", float(accel[0]), float(lim.acceleration_max[1]))):
+    for kind, value, limit in (("velocity", speed, float(lim.velocity_max[1])),
+                               ("acceleration", accel, float(lim.acceleration_max[1]))):
         allowed = KNOT_MOTOR_MARGIN * limit
         if value > allowed:
             out.append(LimitViolation("swim_motor", kind, t0_s, value, allowed, value - allowed))
     return out
+
+
+def _hermite_rate_peaks(t: F64, p: F64, v: F64) -> tuple[float, float]:
+    """Peak |rate| and |acceleration| of the cubic Hermite through ``p``, ``v`` at ``t`` (K,).
+
+    On each segment the acceleration is linear, so its peak is at an end; the rate is
+    quadratic, with its extremum where the acceleration crosses zero.
+    """
+    h, dp, v0, v1 = np.diff(t), np.diff(p), v[:-1], v[1:]
+    a0 = (6.0 * dp - h * (4.0 * v0 + 2.0 * v1)) / (h * h)
+    a1 = (-6.0 * dp + h * (2.0 * v0 + 4.0 * v1)) / (h * h)
+    accel = float(max(np.abs(a0).max(), np.abs(a1).max()))
+    speed = float(np.abs(v).max())
+    cross = a0 * a1 < 0.0
+    if bool(cross.any()):
+        tau = a0[cross] * h[cross] / (a0[cross] - a1[cross])
+        peak = v0[cross] + a0[cross] * tau + (a1[cross] - a0[cross]) * tau * tau / (2.0 * h[cross])
+        speed = max(speed, float(np.abs(peak).max()))
+    return speed, accel

@@ -177,3 +177,18 @@ def test_the_swim_motor_is_checked_on_the_published_knots_as_the_driver_rebuilds
     # On the knots the planner itself places, the rebuild stays within the limit.
     dense = joint_hermite(act, motor, t0_s=0.0, tf_s=t)
     assert [v for v in PROTO.violations(dense, motor) if v.joint == "swim_motor"] == []
+
+
+def test_the_knot_check_peaks_are_those_of_the_drivers_segment_peaks() -> None:
+    # The planner's lean peak rate and acceleration of a cubic Hermite against
+    # actuation_validate.segment_peaks (the driver's), on random knots.
+    from needle_core.actuation_validate import segment_peaks
+    from needle_core.planning.plan import _hermite_rate_peaks
+
+    rng = np.random.default_rng(3)
+    for _ in range(500):
+        n = int(rng.integers(2, 12))
+        t = np.cumsum(rng.uniform(0.01, 0.2, n))
+        p, v = rng.normal(size=n), 5.0 * rng.normal(size=n)
+        _, _, speed, accel = segment_peaks(t, p[:, None], v[:, None])
+        assert _hermite_rate_peaks(t, p, v) == pytest.approx((float(speed[0]), float(accel[0])), rel=1e-9)
