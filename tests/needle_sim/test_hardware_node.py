@@ -141,7 +141,9 @@ def test_abort_drops_queued_steps(ros_graph: RosGraph) -> None:
     t = now_s() + 1.0
     hw.pulses.publish(chunk(start_s=t, offsets=[k * 1e-3 for k in range(400)]))
     wait_for(lambda: hw.diag.get("stage.received") == "400", timeout_s=0.8, what="the chunk received")
-    hw.aborts.publish(Header(stamp=stamp(t + 0.1), frame_id="1"))  # keep steps before t + 0.1 s: 100
+    # Keep the 100 steps before t + 0.0995 s: a cut between two steps (one at exactly t + 0.1 s
+    # fell on either side of it by the stamps' rounding: a kept log shows 299 dropped).
+    hw.aborts.publish(Header(stamp=stamp(t + 0.0995), frame_id="1"))
     wait_for(lambda: hw.diag.get("stage.aborted") == "300", timeout_s=10.0, what="300 steps aborted")
     wait_for(lambda: hw.exec_steps()[0] == 100, timeout_s=10.0, what="100 steps executed")
 
