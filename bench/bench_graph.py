@@ -30,6 +30,14 @@ closed loop
     ratio of e2e p50 to the floor's p50, and the correction rate sustained vs
     the one configured; the driver's splices per second and the corrections it
     replaced unread (from its answers on /needle/driver_events).
+    ``correction_rate_hz`` is the corrections received, less one, over the span
+    from the first to the last arrival; the span also holds the difference of
+    those two arrivals' latencies (a few ms), which moves the figure by up to
+    about 0.3 Hz over a 4 s insertion. The loop's own rate is counted on its
+    grid: ``periods_due`` = the span in periods, rounded, plus one (a correction
+    is due once a period); ``periods_lost`` = those without a correction (a
+    stall; a pose late by less than a period is made up by the next), and
+    ``grid_rate_hz`` = the configured rate times the share of periods kept.
 closed loop, real-time
     The 200 Hz run again in a second bring-up with every node's
     ``realtime_priority`` at 50 (``SCHED_FIFO``, ros2_control's default
@@ -44,8 +52,9 @@ cpu / rss
     psutil per node over the closed-loop insertion: CPU time / wall time
     (share of one core) and resident memory (MB).
 
-Reach asked for: a closed loop of at least 200 Hz with p99 under 10 ms;
-``reach`` says whether it is met and, if not, why: by the real-time run where it
+Reach asked for: a closed loop of at least 200 Hz with p99 under 10 ms (the rate:
+``grid_rate_hz``, every period kept); ``reach`` says whether it is met and, if not,
+why: by the real-time run where it
 ran (``measured_with`` says which), and by the normal-scheduling run
 (``normal_scheduling_met``).
 
@@ -186,6 +195,8 @@ def _closed_loop(rig: Any) -> dict[str, Any]:
             e2e_stamp.append(t_arr - pose_t[j][1])
             decision.append(t_arr - t_dec)
     span = (trajs[-1][0] - trajs[0][0]) if len(trajs) > 1 else math.nan
+    due = round(span / replan_s) + 1 if span and span > 0 else 0
+    kept = min(len(trajs), due)
     # What the driver did with them: each splice is answered on /needle/driver_events, with the
     # corrections it replaced unread counted in the answer (needle_driver.supersede).
     spliced = [m.data for _, m in rig.taps["/needle/driver_events"].since(t0)
@@ -200,6 +211,9 @@ def _closed_loop(rig: Any) -> dict[str, Any]:
         "configured_control_hz": control_hz,
         "corrections": len(trajs),
         "correction_rate_hz": (len(trajs) - 1) / span if span and span > 0 else math.nan,
+        "periods_due": due,
+        "periods_lost": due - kept if due else math.nan,
+        "grid_rate_hz": kept / due / replan_s if due else math.nan,
         "driver_splices_per_s": len(spliced) / span if span and span > 0 else math.nan,
         "driver_replaced_unread": replaced,
         "feedback_rate_hz": (len(fb) - 1) / fb_span if fb_span and fb_span > 0 else math.nan,
@@ -302,13 +316,16 @@ def _loop_rig(graph: Any, log_dir: Path, *, replan_period_s: float, realtime_pri
 
 
 def _reach(loop: dict[str, Any]) -> tuple[bool, str]:
-    """Whether one 200 Hz run meets the reach (>= 200 Hz sustained, e2e p99 < 10 ms), and if not why."""
-    rate = loop["correction_rate_hz"]
+    """Whether one 200 Hz run meets the reach (200 Hz sustained: every period of the grid kept;
+    e2e p99 < 10 ms), and if not why."""
+    rate = loop["grid_rate_hz"]
     why = []
-    if not rate >= 200.0:
+    if not rate >= 200.0 - 1e-9:
         cpu = sum(loop["cpu_share"].values())
         obs = loop["observer_cpu_share"]
-        why.append(f"asked for 200 Hz (replan_period_s 0.005), the graph sustained {rate:.1f} Hz: the four nodes "
+        why.append(f"asked for 200 Hz (replan_period_s 0.005), the graph sustained {rate:.1f} Hz on its grid "
+                   f"({loop['periods_lost']} of {loop['periods_due']} periods without a correction; "
+                   f"{loop['correction_rate_hz']:.1f} Hz over the arrivals' span): the four nodes "
                    f"use {cpu:.2f} of the 2 cores and this observer {obs:.2f}; what one correction costs the "
                    f"planner and the driver is in the planner.correction and splice rows (bench_planner, "
                    f"bench_splice)")
