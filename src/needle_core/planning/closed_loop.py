@@ -115,7 +115,7 @@ class ControllerConfig:
         Coupled rigs whose joint states show the links: the plan's tip is taken with the
         links where the joint state shows them, carried through the swim motor's play, and
         each correction ends the motor half the play beyond the links' goal, on the side it
-        pushes from; the play is the one seen, at most the profile's
+        pushes from; the play is the one seen, its half capped at the profile's whole
         ``mechanism.backlash_rad`` (``needle_core.planning.play``). False: the rigid
         mechanism throughout.
     """

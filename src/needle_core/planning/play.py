@@ -20,10 +20,11 @@ controller accounts for the play:
   travel) only for a goal more than a motor step behind the links.
 
 The half-play used is the largest gap between commanded motor and shown links seen
-in the goal (:class:`ObservedPlay`), at most the profile's: a rig whose joint states
-are the motor's counts mapped through the rigid mechanism (no link sensing) shows
-none and is corrected as before, and a play smaller than the profile's is not
-over-compensated (that would hunt between the two sides).
+in the goal (:class:`ObservedPlay`, capped at the profile's whole play; the last joint
+state's gap where that is larger): a rig whose joint states are the motor's counts
+mapped through the rigid mechanism (no link sensing) shows none and is corrected as
+before, and a play smaller than the profile's is not over-compensated (that would
+hunt between the two sides).
 """
 
 from __future__ import annotations
@@ -33,6 +34,8 @@ import math
 import numpy as np
 from numpy.typing import NDArray
 
+from ..mechanism import BacklashState, apply_backlash
+
 __all__ = ["ObservedPlay", "carry", "engaging_motor_angle"]
 
 F64 = NDArray[np.float64]
@@ -40,19 +43,16 @@ F64 = NDArray[np.float64]
 
 def carry(output_rad: float, motor_rad: F64, half_rad: float) -> float:
     """The links' angle (as a motor angle, rad) after the motor passes through ``motor_rad``
-    (N,) in order, from ``output_rad``, with ``half_rad`` of play each way."""
+    (N,) in order, from ``output_rad``, with ``half_rad`` of play each way: the mechanism's
+    play operator (``BacklashState``, ``apply_backlash``)."""
     if motor_rad.size == 0:
         return output_rad
+    state = BacklashState(2.0 * half_rad, output_rad, float(motor_rad[0]))
     step = np.diff(motor_rad)
     if bool(np.all(step >= 0.0)) or bool(np.all(step <= 0.0)):
         # One direction (the usual case over a few ms): only the first and the last angle count.
-        first, last = float(motor_rad[0]), float(motor_rad[-1])
-        y = min(max(output_rad, first - half_rad), first + half_rad)
-        return min(max(y, last - half_rad), last + half_rad)
-    y = output_rad
-    for x in motor_rad.tolist():
-        y = min(max(y, x - half_rad), x + half_rad)
-    return y
+        return state.update(float(motor_rad[0])).update(float(motor_rad[-1])).output_rad
+    return apply_backlash(motor_rad, state=state)[1].output_rad
 
 
 def engaging_motor_angle(goal_output_rad: float, *, motor_rad: float, output_rad: float, half_rad: float,
