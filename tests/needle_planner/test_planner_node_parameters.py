@@ -43,3 +43,10 @@ def test_the_planner_reads_the_drivers_stop_events_by_the_drivers_own_marks() ->
 
     assert node.STOP_SETTLED_MARK == core.STOP_SETTLED_MARK
     assert node.RESUME_MAX_WAIT_S > core.STOP_CONFIRM_TIMEOUT_S
+
+
+def test_boolean_parameter_takes_only_true_or_false() -> None:
+    assert check_parameter("compensate_backlash", True) is None
+    assert check_parameter("compensate_backlash", False) is None
+    assert check_parameter("compensate_backlash", 1) == "compensate_backlash: got 1, expected true or false"
+    assert check_parameter("compensate_backlash", "off") == "compensate_backlash: got 'off', expected true or false"
