@@ -7,8 +7,10 @@ q and qd linearly between the previous sample and this one. Stepping on the
 samples' stamps (not on wall time) makes a run with ``use_sim_time`` a pure
 function of the messages: deterministic, and replayable from a bag.
 
-Outputs are due once per publish period of physics time (``publish_due``); the
-tip pose then goes through the sensor model (noise, latency in publish periods).
+Outputs are due once per publish period of physics time (``publish_due``), on the
+sample nearest each multiple of the period, so joint states that come at the
+publish rate with jitter each give one; the tip pose then goes through the
+sensor model (noise, latency in publish periods).
 
 A sample is validated whole before any of it is used: unknown or missing joint
 names, a length mismatch, a non-finite value or a stamp before the last accepted
@@ -120,7 +122,9 @@ class TissueRunner:
         self._grid_k = 0
         self.steps = 0
         self.rejected = 0
-        self._next_publish_s = -math.inf
+        self._published_k: int | None = None  # the multiple of the publish period last published for
+        self._out_t_s: float | None = None  # physics time of the outputs publish_due last saw
+        self._out_gaps_s: tuple[float, float] = (0.0, 0.0)  # the last two gaps between them
         self._publishes = 0  # publish_due answers True so far
         self._order_names: tuple[str, ...] | None = None
         self._order: list[int] = []
@@ -220,14 +224,37 @@ class TissueRunner:
     def publish_due(self) -> bool:
         """True once per publish period of *physics* time (then the outputs should go out).
 
+        Each multiple k of the period P is published on the output nearest it: an output at
+        t is due for the next multiple k once t >= k P - h, where h is half the time to the
+        next output as the last two gaps between outputs tell it (the larger of those not
+        longer than P; a longer gap is a dropout, not the outputs' spacing). Outputs denser
+        than P are then published on the multiples (at most half a gap early), and outputs
+        at the publish rate are published every one, whatever their phase against the
+        multiples and with jitter of up to about half a period. (A fixed grid, one output
+        per interval [k P, (k + 1) P), drops one in four to one in ten of those whose phase
+        lies near a multiple.) Each multiple is published at most once and at most half a
+        period early, so no span T of outputs gives more than T / P + 1.5 publishes. After a
+        gap the next output is published and counts for the multiple at or below it: the
+        multiples the gap spanned are not made up for.
+
         Deciding on the physics time, not a wall-clock timer, keeps what is published
         a pure function of the joint-state messages (and so replayable).
         """
         out = self.latest
-        if out is None or out.t_s < self._next_publish_s - 1e-9:
+        if out is None or (self._out_t_s is not None and out.t_s <= self._out_t_s):
             return False
         period = 1.0 / self.config.publish_rate_hz
-        self._next_publish_s = (math.floor(out.t_s / period + 1e-6) + 1) * period
+        if self._out_t_s is not None:
+            self._out_gaps_s = (self._out_gaps_s[1], out.t_s - self._out_t_s)
+        self._out_t_s = out.t_s
+        below = math.floor(out.t_s / period + 1e-6)  # the multiple at or below t
+        if self._published_k is not None:
+            half_gap_s = max((g for g in self._out_gaps_s if g <= period), default=0.0) / 2.0
+            due_k = self._published_k + 1
+            if out.t_s < due_k * period - half_gap_s - 1e-9:
+                return False
+            below = max(due_k, below)
+        self._published_k = below
         self._publishes += 1
         return True
 

@@ -112,6 +112,59 @@ def test_outputs_are_due_once_per_publish_period_of_physics_time() -> None:
     assert due == [round(10.0 + 0.02 * i, 6) for i in range(51)]
 
 
+def _published(r: TissueRunner, stamps: list[float]) -> list[float]:
+    """The physics times of the outputs published for these joint-state stamps."""
+    out = []
+    for t in stamps:
+        r.accept(t_s=t, names=NAMES, positions=[0.0, 0.0, 0.0])
+        if r.publish_due():
+            out.append(round(r.latest.t_s, 6))
+    return out
+
+
+def test_joint_states_at_the_publish_rate_each_give_a_pose_whatever_their_phase() -> None:
+    # hardware_sim's timer and tissue_sim both at 250 Hz (bench_graph's loop): stamps 4 ms
+    # apart with up to 0.3 ms of jitter, physics on its 1 ms grid. Every phase against the
+    # multiples of 4 ms: one pose per joint state, 300 of 300 (a fixed grid of intervals
+    # [4k, 4k + 4) ms gives 75-90 % where the phase lies near a multiple).
+    import random
+
+    rnd = random.Random(7)
+    for phase_ms in [0.3 * i for i in range(14)]:
+        r = TissueRunner(TissueNodeConfig(publish_rate_hz=250.0))
+        stamps = [10.0 + (4.0 * k + phase_ms + rnd.uniform(-0.3, 0.3)) * 1e-3 for k in range(300)]
+        assert len(_published(r, stamps)) == 300, phase_ms
+
+
+def test_a_late_joint_state_and_the_next_on_time_give_a_pose_each_and_gaps_are_not_made_up() -> None:
+    r = TissueRunner(TissueNodeConfig(publish_rate_hz=250.0))
+    # The tick due at 10.004 s ran 3 ms late; the one due at 10.008 s on time.
+    assert _published(r, [10.000, 10.007, 10.008, 10.012, 10.016]) == [10.0, 10.007, 10.008, 10.012, 10.016]
+    # Joint states at 1 kHz, publishing at 250 Hz: on the multiples of 4 ms. After 20 ms
+    # without a sample the first one is published, then the multiples again, the ones the
+    # gap spanned left out.
+    r = TissueRunner(TissueNodeConfig(publish_rate_hz=250.0))
+    stamps = [round(10.0 + k * 1e-3, 6) for k in range(0, 101)] + [round(10.0 + k * 1e-3, 6) for k in range(121, 141)]
+    assert _published(r, stamps) == [round(10.0 + 0.004 * i, 6) for i in range(26)] + [10.121, 10.124, 10.128,
+                                                                                          10.132, 10.136, 10.14]
+
+
+def test_no_span_of_joint_states_gives_more_than_one_pose_per_period_and_one_and_a_half_more() -> None:
+    import random
+
+    rnd = random.Random(3)
+    r = TissueRunner(TissueNodeConfig(publish_rate_hz=250.0))
+    t, stamps = 10.0, []
+    for _ in range(3000):  # 0.1-9 ms apart: denser and sparser than the 4 ms period, in runs
+        t += rnd.choice([0.1e-3, 1e-3, 3e-3, 4e-3, 5e-3, 9e-3])
+        stamps.append(t)
+    pub = _published(r, stamps)
+    for i in range(len(pub)):
+        for j in range(i + 1, min(i + 40, len(pub))):
+            # each multiple of 4 ms published at most once, and at most half a period early
+            assert j - i <= (pub[j] - pub[i]) / 0.004 + 1.5 + 1e-6
+
+
 def test_joint_order_is_rechecked_whenever_the_names_change() -> None:
     # The runner keeps the order of the last valid names; a new list must be checked and reordered again.
     r = TissueRunner(TissueNodeConfig())
