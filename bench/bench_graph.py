@@ -34,16 +34,24 @@ closed loop
     from the first to the last arrival; the span also holds the difference of
     those two arrivals' latencies (a few ms), which moves the figure by up to
     about 0.3 Hz over a 4 s insertion. The loop's own rate is counted on its
-    grid: ``periods_due`` = the span in periods, rounded, plus one (a correction
-    is due once a period); ``periods_lost`` = those without a correction (a
-    stall; a pose late by less than a period is made up by the next), and
+    grid (``_periods_lost``): a correction is due once a period, and each is
+    decided at the first tip pose after it falls due, so its lateness against
+    the grid varies within a period (tip poses every 4 ms against a 5 ms
+    period), and a period no correction served (a stall; a pose late by less
+    than a period is made up by the next) puts every later correction a whole
+    period further behind. ``periods_lost`` = how many periods the least
+    lateness of the last GRID_WINDOW corrections lies behind that of the
+    first GRID_WINDOW; ``periods_due`` = corrections + periods lost, and
     ``grid_rate_hz`` = the configured rate times the share of periods kept.
 closed loop, real-time
     The 200 Hz run again in a second bring-up with every node's
     ``realtime_priority`` at 50 (``SCHED_FIFO``, ros2_control's default
     ``thread_priority``) and this observer at the same priority while it
-    measures (``closed_loop_200hz_rt``); skipped, with the reason, where the
-    machine refuses ``SCHED_FIFO``.
+    measures (``closed_loop_200hz_rt``); then REALTIME_RUNS - 1 times more, each
+    in a bring-up of its own (``closed_loop_200hz_rt_runs``: every run's rate,
+    periods lost and e2e, the first included), since on a shared 2-core machine
+    one run can meet the reach and the next miss it; skipped, with the reason,
+    where the machine refuses ``SCHED_FIFO``.
 real-time factor
     The graph on ``use_sim_time`` driven by tests/faults/peers/sim_clock.py:
     one open-loop insertion at clock speed 1 and one at speed 2 (sim s per
@@ -54,9 +62,9 @@ cpu / rss
 
 Reach asked for: a closed loop of at least 200 Hz with p99 under 10 ms (the rate:
 ``grid_rate_hz``, every period kept); ``reach`` says whether it is met and, if not,
-why: by the real-time run where it
-ran (``measured_with`` says which), and by the normal-scheduling run
-(``normal_scheduling_met``).
+why: by the real-time runs where they ran, met only if every one of them meets it
+(``realtime_runs_met`` counts those that did; ``measured_with`` says which runs),
+and by the normal-scheduling run (``normal_scheduling_met``).
 
     .venv/bin/python bench/bench_graph.py        # prints the figures as JSON
 """
@@ -161,6 +169,30 @@ def _floor(graph: Any) -> dict[str, float]:
 
 
 # ----------------------------------------------------------------------------- closed loop
+GRID_WINDOW = 20  # corrections (0.1 s at 200 Hz): several cycles of the poses' 4 ms against the 5 ms period
+
+
+def _periods_lost(decisions_s: list[float], period_s: float, window: int = GRID_WINDOW) -> int:
+    """Periods of the loop's grid that no correction served, from the corrections' decision instants.
+
+    The k-th correction lies ``(t_k - t_0) - k * period_s`` behind a grid started at the first.
+    That lateness moves within a period from one correction to the next, and grows by a whole
+    period for each period lost and not made up. The least lateness over a window of
+    corrections is where the grid lies behind; its growth from the first window to the last,
+    in periods, is the count. (The span from the first arrival to the last, in periods and
+    rounded, also counted the first and the last corrections' own lateness: a last correction
+    half a period late counted as a period lost, a first one half a period late hid one.) A
+    period lost in the last window and not made up is counted only as far as it moves that
+    window's least lateness.
+    """
+    n = len(decisions_s)
+    if n < 2:
+        return 0
+    w = max(1, min(window, n // 2))
+    late = [t - decisions_s[0] - k * period_s for k, t in enumerate(decisions_s)]
+    return max(0, round((min(late[-w:]) - min(late[:w])) / period_s))
+
+
 def _closed_loop(rig: Any) -> dict[str, Any]:
     import psutil
     from rig_harness import node_param, stamp_s
@@ -185,9 +217,9 @@ def _closed_loop(rig: Any) -> dict[str, Any]:
     trajs = rig.taps["/needle/joint_trajectory"].since(t0)[1:]  # the first is the plan, not a correction
     pose_t = [(t, stamp_s(m.header.stamp), m.published_s) for t, m in poses]
     e2e, e2e_stamp, decision = [], [], []
+    decided = [stamp_s(m.header.stamp) - splice_lead_s for _, m in trajs]
     j = 0
-    for t_arr, m in trajs:
-        t_dec = stamp_s(m.header.stamp) - splice_lead_s
+    for (t_arr, m), t_dec in zip(trajs, decided):
         while j + 1 < len(pose_t) and pose_t[j + 1][0] <= t_dec:
             j += 1
         if pose_t and pose_t[j][0] <= t_dec:
@@ -195,8 +227,8 @@ def _closed_loop(rig: Any) -> dict[str, Any]:
             e2e_stamp.append(t_arr - pose_t[j][1])
             decision.append(t_arr - t_dec)
     span = (trajs[-1][0] - trajs[0][0]) if len(trajs) > 1 else math.nan
-    due = round(span / replan_s) + 1 if span and span > 0 else 0
-    kept = min(len(trajs), due)
+    lost = _periods_lost(decided, replan_s)
+    due = len(trajs) + lost
     # What the driver did with them: each splice is answered on /needle/driver_events, with the
     # corrections it replaced unread counted in the answer (needle_driver.supersede).
     spliced = [m.data for _, m in rig.taps["/needle/driver_events"].since(t0)
@@ -212,8 +244,8 @@ def _closed_loop(rig: Any) -> dict[str, Any]:
         "corrections": len(trajs),
         "correction_rate_hz": (len(trajs) - 1) / span if span and span > 0 else math.nan,
         "periods_due": due,
-        "periods_lost": due - kept if due else math.nan,
-        "grid_rate_hz": kept / due / replan_s if due else math.nan,
+        "periods_lost": lost if due else math.nan,
+        "grid_rate_hz": len(trajs) / due / replan_s if due else math.nan,
         "driver_splices_per_s": len(spliced) / span if span and span > 0 else math.nan,
         "driver_replaced_unread": replaced,
         "feedback_rate_hz": (len(fb) - 1) / fb_span if fb_span and fb_span > 0 else math.nan,
@@ -274,6 +306,7 @@ SIM_RATE_HZ = 250.0  # joint states and tip poses: above the 200 Hz loop, so eac
 LOOP_DECIMATION = 3  # the simulators' side topics at 250 / 3 = 83 Hz
 SUSTAINED_REPLAN_S = 0.02  # 50 Hz corrections: what this graph keeps up with on 2 cores
 REALTIME_PRIORITY = 50  # the real-time run's SCHED_FIFO priority: ros2_control's default thread_priority
+REALTIME_RUNS = 3  # real-time bring-ups measured: the reach must hold in each
 
 
 def _set_planner(graph: Any, name: str, value: float) -> None:
@@ -318,6 +351,8 @@ def _loop_rig(graph: Any, log_dir: Path, *, replan_period_s: float, realtime_pri
 def _reach(loop: dict[str, Any]) -> tuple[bool, str]:
     """Whether one 200 Hz run meets the reach (200 Hz sustained: every period of the grid kept;
     e2e p99 < 10 ms), and if not why."""
+    if "failed" in loop:
+        return False, f"the run failed: {loop['failed']}"
     rate = loop["grid_rate_hz"]
     why = []
     if not rate >= 200.0 - 1e-9:
@@ -336,7 +371,7 @@ def _reach(loop: dict[str, Any]) -> tuple[bool, str]:
     return not why, "; ".join(why)
 
 
-def _closed_loop_realtime(graph: Any, tmp: str) -> dict[str, Any]:
+def _closed_loop_realtime(graph: Any, tmp: str, run: int = 1) -> dict[str, Any]:
     """The 200 Hz loop again, in a graph brought up with every node on SCHED_FIFO
     (``realtime_priority`` REALTIME_PRIORITY, as a controller manager runs its loop), this
     observer on the same priority while it measures: it stands in for the driver's
@@ -348,7 +383,7 @@ def _closed_loop_realtime(graph: Any, tmp: str) -> dict[str, Any]:
     if not me.applied:
         return {"realtime_priority": REALTIME_PRIORITY, "skipped": me.message}
     try:
-        rig = _loop_rig(graph, Path(tmp) / "loop_rt_logs", replan_period_s=0.005,
+        rig = _loop_rig(graph, Path(tmp) / f"loop_rt{run}_logs", replan_period_s=0.005,
                         realtime_priority=REALTIME_PRIORITY, correction_deadband_m=0.0)
         try:
             rig.start()
@@ -358,6 +393,14 @@ def _closed_loop_realtime(graph: Any, tmp: str) -> dict[str, Any]:
     finally:
         set_process_scheduling(0)
     return {"realtime_priority": REALTIME_PRIORITY, **res}
+
+
+def _realtime_run(graph: Any, tmp: str, run: int) -> dict[str, Any]:
+    """One real-time run; a run that fails is reported with its error (and fails the reach)."""
+    try:
+        return _closed_loop_realtime(graph, tmp, run)
+    except Exception as exc:  # reported as a figure: the other runs still count
+        return {"realtime_priority": REALTIME_PRIORITY, "failed": f"{type(exc).__name__}: {exc}"}
 
 
 def run() -> dict[str, Any]:
@@ -388,7 +431,8 @@ def run() -> dict[str, Any]:
                 figures["closed_loop_200hz"] = _closed_loop(rig)
             finally:
                 rig.close()
-            figures["closed_loop_200hz_rt"] = _closed_loop_realtime(graph, tmp)
+            rt_runs = [_realtime_run(graph, tmp, run) for run in range(1, REALTIME_RUNS + 1)]
+            figures["closed_loop_200hz_rt"] = rt_runs[0]
         with RosGraph(tmp_dir=Path(tmp)) as graph2:
             figures["sim_time"] = _rtf(graph2)
     floor = figures["floor_roundtrip"]
@@ -399,11 +443,20 @@ def run() -> dict[str, Any]:
     rt = figures["closed_loop_200hz_rt"]
     if "skipped" in rt:
         met, why, how = normal_met, normal_why, f"normal scheduling (the real-time run was skipped: {rt['skipped']})"
+        runs_met = "skipped"
     else:
-        met, why = _reach(rt)
-        how = f"every node and this observer on SCHED_FIFO priority {rt['realtime_priority']} (closed_loop_200hz_rt)"
-    figures["reach"] = {"closed_loop_200hz_p99_10ms": met, "measured_with": how, "why_not": why,
-                        "normal_scheduling_met": normal_met, "normal_scheduling_why_not": normal_why}
+        judged = [_reach(r) for r in rt_runs]
+        figures["closed_loop_200hz_rt_runs"] = {
+            f"run{i}": {k: r[k] for k in ("grid_rate_hz", "periods_lost", "periods_due", "e2e_p50_ms",
+                                          "e2e_p99_ms", "tip_pose_rate_hz", "failed") if k in r} | {"reach_met": ok}
+            for i, (r, (ok, _)) in enumerate(zip(rt_runs, judged), start=1)}
+        met = all(ok for ok, _ in judged)
+        why = "; ".join(f"run {i}: {w}" for i, (ok, w) in enumerate(judged, start=1) if not ok)
+        runs_met = f"{sum(ok for ok, _ in judged)} of {len(judged)}"
+        how = (f"every node and this observer on SCHED_FIFO priority {rt['realtime_priority']}, in each of "
+               f"{len(rt_runs)} bring-ups (closed_loop_200hz_rt, closed_loop_200hz_rt_runs)")
+    figures["reach"] = {"closed_loop_200hz_p99_10ms": met, "realtime_runs_met": runs_met, "measured_with": how,
+                        "why_not": why, "normal_scheduling_met": normal_met, "normal_scheduling_why_not": normal_why}
     return figures
 
 
