@@ -767,7 +767,16 @@ def node_param(rig: Rig, node: str, name: str, default: Any) -> Any:
     from rclpy.parameter import parameter_value_to_python
 
     client = rig.graph.wait_for_service(GetParameters, f"/{node}/get_parameters", timeout_s=10.0)
-    resp = rig.graph.call(client, GetParameters.Request(names=[name]), timeout_s=5.0)
+    # A client is ready once the service's request reader has matched it; the reply writer may
+    # match its reply reader later, and a reply sent before then is lost. Reading is idempotent:
+    # the request goes again.
+    for attempt in range(3):
+        try:
+            resp = rig.graph.call(client, GetParameters.Request(names=[name]), timeout_s=3.0)
+            break
+        except TimeoutError:
+            if attempt == 2:
+                raise
     if not resp.values or resp.values[0].type == ParameterType.PARAMETER_NOT_SET:
         return default
     return parameter_value_to_python(resp.values[0])
