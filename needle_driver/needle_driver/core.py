@@ -277,7 +277,12 @@ class DriverCore:
         except NeedleError as exc:
             return self._reject(f"rejected: {exc}")
         traj = JointTrajectoryData(self.profile.joint_names, t, pos, vel, acc)
-        if in_motion and np.any(vel[0] != 0.0):
+        # A trajectory that starts moving continues the running one; so does one stamped at or
+        # after the running one's end (it starts at rest where that one ends: a correction sent
+        # as an insertion finishes). Taken from rest instead, it would start from the steps sent
+        # so far, dropping the unsent rest of the running one, and its first point snapped back
+        # onto them made an acceleration spike over its first segment.
+        if in_motion and (np.any(vel[0] != 0.0) or (start_s is not None and start_s >= self._t_end_s)):
             return self._splice(traj, now_s=now_s, start_s=start_s)
         current = self.commanded_q()
         traj = self._snap_start(traj, current, at_rest=True)

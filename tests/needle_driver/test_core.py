@@ -376,6 +376,28 @@ def test_splice_is_refused_too_close_to_now_or_without_a_stamp():
     assert abs(core.positions_steps()["stage"] - 600) <= 3
 
 
+def test_a_trajectory_stamped_after_the_running_ones_end_continues_it_from_where_it_ends():
+    # A correction sent as an insertion finishes: the planner's plan is at rest at its stamp,
+    # after the running trajectory's end, while the driver has not yet sent that trajectory's
+    # last steps. It continues the running one: those steps still run, and it starts where they
+    # end. (Taken from rest it started from the steps sent so far, its first point snapped back
+    # onto them: over a 50 ms first segment the driver refused it for the stage's acceleration.)
+    core, sink, (names, t, pos, vel) = _streaming_insertion()  # 5 mm from 0.1 s to 2.1 s
+    run(core, sink, 0.5, 1.7)
+    assert core.positions_steps()["stage"] <= 495  # the last steps are not sent yet
+    # 5 -> 6 mm rest to rest in 1 s (a cubic: 0.006 m/s^2 at most), with a knot at 50 ms.
+    u = np.array([0.0, 0.05, 1.0])
+    x = 0.005 + 0.001 * (3 * u**2 - 2 * u**3)
+    v = 0.001 * 6 * u * (1 - u)
+    new = JointTrajectoryData(names, u, np.column_stack((x, np.zeros((3, 2)))),
+                              np.column_stack((v, np.zeros((3, 2)))))
+    r = core.submit(new, now_s=1.7, start_s=2.15)
+    assert r.accepted and r.spliced, r.message
+    run(core, sink, 1.7, 3.5)
+    assert core.positions_steps()["stage"] == 600  # 6 mm at 10 um per step
+    assert core.reading("stage", 3.5).position_steps == 600
+
+
 def test_a_stop_that_ends_before_it_can_join_stops_the_motion_at_once():
     # A stop stamped so late that all of it lies before the earliest join (behind the steps
     # already sent): the running trajectory is cut there instead, and the refusal says so.
