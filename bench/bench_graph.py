@@ -44,10 +44,13 @@ closed loop
     first GRID_WINDOW; ``periods_due`` = corrections + periods lost, and
     ``grid_rate_hz`` = the configured rate times the share of periods kept.
 closed loop, real-time
-    The 200 Hz run again in a second bring-up with every node's
-    ``realtime_priority`` at 50 (``SCHED_FIFO``, ros2_control's default
-    ``thread_priority``) and this observer at the same priority while it
-    measures (``closed_loop_200hz_rt``); then REALTIME_RUNS - 1 times more, each
+    The 200 Hz run again in a second bring-up on ``SCHED_FIFO``, as
+    ``needle up --realtime-priority 50 --driver-realtime-priority 50`` starts
+    it (50: ros2_control's default ``thread_priority``): the driver at 50, the
+    simulators at 52 and the planner at 55 (the launcher's
+    ``LOOP_PRIORITY_OFFSETS``), each process's middleware threads 10 above it
+    (``needle_core.realtime``), and this observer at 50 while it measures
+    (``closed_loop_200hz_rt``, whose ``priorities`` lists them); then REALTIME_RUNS - 1 times more, each
     in a bring-up of its own (``closed_loop_200hz_rt_runs``: every run's rate,
     periods lost and e2e, the first included), since on a shared 2-core machine
     one run can meet the reach and the next miss it; skipped, with the reason,
@@ -377,7 +380,7 @@ def _closed_loop_realtime(graph: Any, tmp: str, run: int = 1) -> dict[str, Any]:
     observer on the same priority while it measures: it stands in for the driver's
     subscriber, and a normal-priority process behind four real-time ones would see every
     message late. Where the machine refuses SCHED_FIFO, the reason instead of figures."""
-    from needle_core.realtime import set_process_scheduling
+    from needle_core.realtime import MIDDLEWARE_PRIORITY_OFFSET, set_process_scheduling
 
     me = set_process_scheduling(REALTIME_PRIORITY)
     if not me.applied:
@@ -392,7 +395,9 @@ def _closed_loop_realtime(graph: Any, tmp: str, run: int = 1) -> dict[str, Any]:
             rig.close()
     finally:
         set_process_scheduling(0)
-    return {"realtime_priority": REALTIME_PRIORITY, **res}
+    priorities = {s.name: int(s.params.get("realtime_priority", 0)) for s in rig.specs} | {"observer": REALTIME_PRIORITY}
+    return {"realtime_priority": REALTIME_PRIORITY, "priorities": priorities,
+            "middleware_priority_offset": MIDDLEWARE_PRIORITY_OFFSET, **res}
 
 
 def _realtime_run(graph: Any, tmp: str, run: int) -> dict[str, Any]:
@@ -453,8 +458,9 @@ def run() -> dict[str, Any]:
         met = all(ok for ok, _ in judged)
         why = "; ".join(f"run {i}: {w}" for i, (ok, w) in enumerate(judged, start=1) if not ok)
         runs_met = f"{sum(ok for ok, _ in judged)} of {len(judged)}"
-        how = (f"every node and this observer on SCHED_FIFO priority {rt['realtime_priority']}, in each of "
-               f"{len(rt_runs)} bring-ups (closed_loop_200hz_rt, closed_loop_200hz_rt_runs)")
+        prio = ", ".join(f"{n} {p}" for n, p in sorted(rt.get("priorities", {}).items(), key=lambda kv: -kv[1]))
+        how = (f"SCHED_FIFO ({prio}; middleware threads {rt.get('middleware_priority_offset', 0)} above each), "
+               f"in each of {len(rt_runs)} bring-ups (closed_loop_200hz_rt, closed_loop_200hz_rt_runs)")
     figures["reach"] = {"closed_loop_200hz_p99_10ms": met, "realtime_runs_met": runs_met, "measured_with": how,
                         "why_not": why, "normal_scheduling_met": normal_met, "normal_scheduling_why_not": normal_why}
     return figures

@@ -56,7 +56,8 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p.add_argument("--thrust-model", choices=("torque", "thesis_literal"), default=None)
     p.add_argument("--log-dir", default=None, help="where each node's output goes (default out/logs/<time>)")
     p.add_argument("--realtime-priority", type=_priority, default=0, metavar="N",
-                   help="start every node but the driver (which has its own) on SCHED_FIFO at priority N "
+                   help="start every node but the driver (which has its own) on SCHED_FIFO at priority N, "
+                        "the planner at N+5 and the simulators at N+2, each node's middleware threads 10 above it "
                         "(1..99; needs root, CAP_SYS_NICE or ulimit -r, else each node warns and runs as usual); "
                         "0 (default): normal scheduling")
     p.add_argument("--driver-realtime-priority", type=_priority, default=None, metavar="N",
@@ -114,9 +115,8 @@ def _up(args: argparse.Namespace) -> int:
     log_dir = Path(args.log_dir or f"out/logs/{time.strftime('%Y%m%d-%H%M%S')}")
     launcher = Launcher(specs, log_dir=log_dir)
     launcher.install_signal_handlers()
-    driver = next(sp for sp in specs if sp.name == "driver")
-    rt = (f"; SCHED_FIFO priority {args.realtime_priority}" if args.realtime_priority else "") + (
-        f"; driver on SCHED_FIFO {driver.params['realtime_priority']}" if driver.params.get("realtime_priority") else "")
+    fifo = [f"{sp.name} {sp.params['realtime_priority']}" for sp in specs if sp.params.get("realtime_priority")]
+    rt = f"; SCHED_FIFO: {', '.join(fifo)}" if fifo else ""
     print(f"needle up: profile {args.profile}, backend {args.backend}{rt}; node logs in {log_dir}")
     try:
         launcher.start()

@@ -21,7 +21,7 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any, Callable, Mapping, Sequence
 
-from needle_core.realtime import PARAMETER_NAME, priority_problem
+from needle_core.realtime import PARAMETER_NAME, PRIORITY_MAX, priority_problem
 
 from .rosclient import GraphError, RigClient, wait_until
 from .shm_clean import clean_stale
@@ -75,6 +75,17 @@ trajectories that kept both cores busy, the e-stop took effect 74-148 ms after t
 the interpreter, waited for the CPU, and the e-stop thread waited for it (docs/reliability.md)."""
 
 
+LOOP_PRIORITY_OFFSETS = {"planner": 5, "hardware_sim": 2, "tissue_sim": 2}
+"""How far above ``realtime_priority`` the closed loop's nodes start (capped at 99). The loop's
+deadline is the planner's: each correction follows a tip pose within the control period. The
+simulators make the poses, the planner turns them into corrections; the driver's handling of a
+trajectory has its ``lead_s`` (0.3 s) to spare, so it may wait behind them (it keeps its own
+``driver_realtime_priority``). Measured with ``bench/bench_graph.py``'s real-time loop (scratch
+A/B in alternating bring-ups, docs/reliability.md): this order kept every period of the 200 Hz
+grid in 9 of 10 runs; every node at one priority in 3 of 6, and the simulators above the
+planner (the rate-monotonic order, their 250 Hz over its 200) in 2 of 4."""
+
+
 def graph_spec(
     *,
     profile: str,
@@ -93,8 +104,9 @@ def graph_spec(
     """The rig's nodes in start order. With ``backend='sim'`` the simulated
     hardware and the tissue simulation are included. ``realtime_priority`` > 0
     starts every node of the graph but the driver (and the recorder) on ``SCHED_FIFO``
-    at that priority (``needle_core.realtime``); ``driver_realtime_priority`` > 0 starts
-    the driver so (0: normal scheduling)."""
+    at that priority, the loop's nodes :data:`LOOP_PRIORITY_OFFSETS` above it
+    (``needle_core.realtime``); ``driver_realtime_priority`` > 0 starts the driver so
+    (0: normal scheduling)."""
     for name, value in (("realtime_priority", realtime_priority), ("driver_realtime_priority", driver_realtime_priority)):
         problem = priority_problem(value, name=name)
         if problem:
@@ -160,7 +172,8 @@ def graph_spec(
             ("service:/needle/plan", "action:/needle/insert"),
         )
     )
-    prio = {s.name: realtime_priority for s in specs if s.name != "recorder"}
+    prio = {s.name: min(realtime_priority + LOOP_PRIORITY_OFFSETS.get(s.name, 0), PRIORITY_MAX) if realtime_priority
+            else 0 for s in specs if s.name != "recorder"}
     prio["driver"] = driver_realtime_priority
     return [replace(s, params={**s.params, PARAMETER_NAME: prio[s.name]}) if prio.get(s.name) else s for s in specs]
 

@@ -8,8 +8,19 @@ real-time priority for this reason (ros2_control's ``thread_priority``, 50 by
 default, with a warning when the process may not). Every node of the rig takes
 ``realtime_priority`` (0, the default: the scheduling it was started with; 1..99:
 ``SCHED_FIFO`` at that priority) and applies it once, when it is built, to every
-thread of its process: the executor's, its own and the middleware's. Threads
-started later inherit the policy from the thread that starts them.
+thread of its process: the executor's and its own at that priority, the
+middleware's :data:`MIDDLEWARE_PRIORITY_OFFSET` above it. Threads started later
+inherit the policy from the thread that starts them.
+
+The middleware's threads (Fast DDS names them ``dds.*``: its receive threads,
+one per transport, its event thread, its asynchronous writers) only move
+messages between processes and the readers' queues (tens of microseconds a
+message). At the application's priority a delivery waited for a core behind
+whichever callbacks held both: a ``SCHED_FIFO`` thread is not preempted by
+another of the same priority, and the driver's splice or a simulator's tick
+holds a core for 2-7 ms. Above it, a message reaches its reader's queue when it
+is sent (the measurements: docs/reliability.md, "The loop's rate on a shared
+machine").
 
 A ``SCHED_FIFO`` thread runs until it blocks, ahead of every normal one;
 Linux keeps 5 % of each second for the others (``kernel.sched_rt_runtime_us``),
@@ -23,11 +34,15 @@ from pathlib import Path
 from typing import Any, Callable, NamedTuple, Protocol
 
 __all__ = [
+    "MIDDLEWARE_PRIORITY_OFFSET",
+    "MIDDLEWARE_THREAD_PREFIX",
     "PRIORITY_MAX",
     "PARAMETER_NAME",
     "PARAMETER_TEXT",
     "SchedulingResult",
     "apply_at_start",
+    "is_middleware_thread",
+    "middleware_priority",
     "priority_problem",
     "set_process_scheduling",
     "thread_policies",
@@ -36,10 +51,18 @@ __all__ = [
 PRIORITY_MAX = 99
 """Highest ``SCHED_FIFO`` priority on Linux (``sched_get_priority_max``)."""
 
+MIDDLEWARE_PRIORITY_OFFSET = 10
+"""How far above the node's priority its middleware's threads run (capped at :data:`PRIORITY_MAX`)."""
+
+MIDDLEWARE_THREAD_PREFIX = "dds."
+"""How the middleware's threads are named (Fast DDS 2.13 on: ``dds.udp.<port>``, ``dds.shm.<port>``,
+``dds.ev.<n>``, ``dds.asyn.<n>.<n>``, ...): the kernel's ``comm`` of each thread."""
+
 PARAMETER_NAME = "realtime_priority"
-PARAMETER_TEXT = (f"SCHED_FIFO priority of every thread of this node's process, applied once at start "
-                  f"(0: the scheduling it was started with; 1..{PRIORITY_MAX}); needs root, CAP_SYS_NICE "
-                  f"or ulimit -r, else a warning and normal scheduling")
+PARAMETER_TEXT = (f"SCHED_FIFO priority of every thread of this node's process (its middleware's "
+                  f"{MIDDLEWARE_PRIORITY_OFFSET} above), applied once at start (0: the scheduling it was "
+                  f"started with; 1..{PRIORITY_MAX}); needs root, CAP_SYS_NICE or ulimit -r, else a warning "
+                  f"and normal scheduling")
 """Every node's parameter (read-only: a start-up choice, as a controller manager's thread priority)."""
 
 _TASKS = Path("/proc/self/task")
@@ -52,6 +75,7 @@ class SchedulingResult(NamedTuple):
     priority: int
     threads: int
     message: str
+    middleware_threads: int = 0
 
 
 def priority_problem(value: object, *, name: str = "realtime_priority") -> str:
@@ -66,13 +90,27 @@ def _thread_ids(task_dir: Path) -> list[int]:
     return sorted(int(p.name) for p in task_dir.iterdir() if p.name.isdigit())
 
 
+def is_middleware_thread(tid: int, *, task_dir: Path = _TASKS) -> bool:
+    """Whether thread ``tid`` is one of the middleware's (its ``comm`` names it so; False if it ended)."""
+    try:
+        return (task_dir / str(tid) / "comm").read_text().startswith(MIDDLEWARE_THREAD_PREFIX)
+    except OSError:
+        return False
+
+
+def middleware_priority(priority: int) -> int:
+    """The priority of the middleware's threads in a process at ``priority`` (0 stays 0)."""
+    return 0 if priority == 0 else min(priority + MIDDLEWARE_PRIORITY_OFFSET, PRIORITY_MAX)
+
+
 def set_process_scheduling(
     priority: int,
     *,
     task_dir: Path = _TASKS,
     setscheduler: Callable[[int, int, os.sched_param], None] = os.sched_setscheduler,
 ) -> SchedulingResult:
-    """Every thread of this process at ``SCHED_FIFO`` ``priority``, or back to ``SCHED_OTHER`` for 0.
+    """Every thread of this process at ``SCHED_FIFO`` ``priority`` (the middleware's at
+    :func:`middleware_priority`), or back to ``SCHED_OTHER`` for 0.
 
     Parameters
     ----------
@@ -95,12 +133,13 @@ def set_process_scheduling(
     if problem:
         raise ValueError(problem)
     policy = os.SCHED_FIFO if priority > 0 else os.SCHED_OTHER
-    param = os.sched_param(priority)
+    param, mw_param = os.sched_param(priority), os.sched_param(middleware_priority(priority))
     what = f"SCHED_FIFO priority {priority}" if priority > 0 else "SCHED_OTHER"
-    done = 0
+    done = mw = 0
     for tid in _thread_ids(task_dir):
+        middleware = is_middleware_thread(tid, task_dir=task_dir)
         try:
-            setscheduler(tid, policy, param)
+            setscheduler(tid, policy, mw_param if middleware else param)
         except ProcessLookupError:
             continue  # the thread ended since the listing
         except PermissionError as exc:
@@ -110,7 +149,12 @@ def set_process_scheduling(
                 f"use SCHED_FIFO (it needs root, CAP_SYS_NICE or `ulimit -r` >= {priority}); "
                 f"running with the scheduling it was started with{part}"))
         done += 1
-    return SchedulingResult(True, priority, done, f"{what} on all {done} threads of this process")
+        mw += middleware
+    if priority > 0 and mw:
+        return SchedulingResult(True, priority, done, (
+            f"{what} on all {done} threads of this process ({mw} of the middleware's at "
+            f"{middleware_priority(priority)})"), mw)
+    return SchedulingResult(True, priority, done, f"{what} on all {done} threads of this process", mw)
 
 
 def thread_policies(pid: int | str = "self", *, proc_root: Path = Path("/proc")) -> dict[int, tuple[int, int]]:

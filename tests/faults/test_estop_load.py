@@ -22,7 +22,7 @@ from typing import Callable
 import pytest
 
 from needle_cli.launcher import DRIVER_REALTIME_PRIORITY
-from needle_core.realtime import thread_policies
+from needle_core.realtime import middleware_priority, thread_policies
 from rig_harness import TARGET_XY_M, Rig, peer_spec, wait_for
 
 CHUNK_S = 0.05   # the driver's default chunk_duration_s
@@ -50,7 +50,8 @@ def test_estop_under_flood_stops_within_one_chunk_and_latches(make_rig: Callable
     # DRIVER_REALTIME_PRIORITY). On normal scheduling this bound failed in 4 of 20 runs
     # (docs/reliability.md); where the machine refuses SCHED_FIFO the driver says so in its log.
     policies = set(thread_policies(rig.pid("driver")).values())
-    assert policies == {(os.SCHED_FIFO, DRIVER_REALTIME_PRIORITY)} or (
+    assert policies == {(os.SCHED_FIFO, DRIVER_REALTIME_PRIORITY),
+                        (os.SCHED_FIFO, middleware_priority(DRIVER_REALTIME_PRIORITY))} or (
         policies == {(os.SCHED_OTHER, 0)} and "not applied" in rig.log("driver")), policies
     # The e-stop is a client already connected when it is needed (an operator's console), so
     # its discovery is not part of the time measured; see Rig.trigger_client.

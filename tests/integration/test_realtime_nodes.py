@@ -7,11 +7,12 @@ import os
 import shutil
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
 from sensor_msgs.msg import JointState
 
-from needle_core.realtime import thread_policies
+from needle_core.realtime import is_middleware_thread, thread_policies
 from rosutil import VENV, NodeProcess, RosGraph, _param_args, ros_env, wait_for
 
 NODES = (("needle_sim", "hardware_sim"), ("needle_sim", "tissue_sim"), ("needle_planner", "planner"),
@@ -26,7 +27,8 @@ def _fifo_permitted() -> bool:
 
 def test_each_node_puts_every_thread_of_its_process_on_sched_fifo(ros_graph: RosGraph) -> None:
     """realtime_priority 15 at start: every thread of each of the four nodes is SCHED_FIFO 15
-    (those the executors start after the node is built included), and the node logs it."""
+    (those the executors start after the node is built included), the middleware's (Fast DDS's
+    dds.* threads) 25, and the node logs it."""
     procs = [ros_graph.spawn(pkg, exe, params={"realtime_priority": 15}) for pkg, exe in NODES]
     permitted = _fifo_permitted()
     said = APPLIED if permitted else "realtime_priority 15 not applied"
@@ -35,8 +37,14 @@ def test_each_node_puts_every_thread_of_its_process_on_sched_fifo(ros_graph: Ros
     # A spinning node has its executor's threads (and the planner its inputs thread) by now.
     wait_for(lambda: all(len(thread_policies(p.pid)) >= 5 for p in procs), timeout_s=10.0, what="threads")
     for p in procs:
-        pol = set(thread_policies(p.pid).values())
-        assert pol == ({(os.SCHED_FIFO, 15)} if permitted else {(os.SCHED_OTHER, 0)}), (p.name, pol, p.output())
+        pol = thread_policies(p.pid)
+        if permitted:
+            mw = {tid for tid in pol if is_middleware_thread(tid, task_dir=Path(f"/proc/{p.pid}/task"))}
+            assert mw, (p.name, "no middleware thread found")
+            assert {pol[t] for t in mw} == {(os.SCHED_FIFO, 25)}, (p.name, pol)
+            assert {pol[t] for t in pol if t not in mw} == {(os.SCHED_FIFO, 15)}, (p.name, pol)
+        else:
+            assert set(pol.values()) == {(os.SCHED_OTHER, 0)}, (p.name, pol, p.output())
         assert p.alive(), p.output()
 
 

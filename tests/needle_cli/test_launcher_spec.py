@@ -4,16 +4,23 @@ from __future__ import annotations
 
 import pytest
 
-from needle_cli.launcher import DRIVER_REALTIME_PRIORITY, graph_spec
+from needle_cli.launcher import DRIVER_REALTIME_PRIORITY, LOOP_PRIORITY_OFFSETS, graph_spec
 from needle_cli.main import build_parser
 
 
 def test_a_priority_goes_to_every_node_but_the_recorder_and_the_driver_keeps_its_own() -> None:
+    """The loop's planner 5 above it and its simulators 2 above (LOOP_PRIORITY_OFFSETS)."""
     specs = graph_spec(profile="prototype", backend="sim", record="/tmp/bag", realtime_priority=30)
     assert [s.name for s in specs] == ["recorder", "hardware_sim", "tissue_sim", "driver", "planner"]
-    want = {"recorder": None, "driver": DRIVER_REALTIME_PRIORITY}
-    for s in specs:
-        assert s.params.get("realtime_priority") == want.get(s.name, 30), s
+    assert {s.name: s.params.get("realtime_priority") for s in specs} == {
+        "recorder": None, "hardware_sim": 32, "tissue_sim": 32, "driver": DRIVER_REALTIME_PRIORITY, "planner": 35}
+    assert LOOP_PRIORITY_OFFSETS == {"planner": 5, "hardware_sim": 2, "tissue_sim": 2}
+
+
+def test_the_loops_offsets_stop_at_99_and_the_driver_may_share_the_base() -> None:
+    specs = graph_spec(profile="prototype", backend="sim", realtime_priority=97, driver_realtime_priority=97)
+    assert {s.name: s.params.get("realtime_priority") for s in specs} == {
+        "hardware_sim": 99, "tissue_sim": 99, "driver": 97, "planner": 99}
 
 
 def test_by_default_only_the_driver_runs_on_sched_fifo_above_where_the_rest_may_go() -> None:

@@ -11,17 +11,20 @@ from typing import Any
 import pytest
 
 from needle_core.realtime import (
+    MIDDLEWARE_PRIORITY_OFFSET,
     PRIORITY_MAX,
     apply_at_start,
+    middleware_priority,
     priority_problem,
     set_process_scheduling,
     thread_policies,
 )
 
 
-def _tasks(tmp_path: Path, tids: list[int]) -> Path:
+def _tasks(tmp_path: Path, tids: list[int], comms: dict[int, str] | None = None) -> Path:
     for tid in tids:
         (tmp_path / str(tid)).mkdir()
+        (tmp_path / str(tid) / "comm").write_text((comms or {}).get(tid, "python") + "\n")
     return tmp_path
 
 
@@ -52,9 +55,32 @@ def test_every_thread_listed_is_set_and_one_that_ended_is_skipped(tmp_path: Path
     assert res.message == "SCHED_FIFO priority 40 on all 2 threads of this process"
 
 
+def test_the_middlewares_threads_go_ten_above_the_rest_and_no_higher_than_99(tmp_path: Path) -> None:
+    """Fast DDS's threads (named dds.*) run above the node's own: a delivery does not wait behind
+    a callback of the same priority holding the core."""
+    comms = {21: "planner", 22: "dds.udp.7410", 23: "dds.shm.7411", 24: "dds.ev.0", 25: "python"}
+    calls: list[tuple[int, int]] = []
+    res = set_process_scheduling(50, task_dir=_tasks(tmp_path, list(comms), comms),
+                                 setscheduler=lambda t, p, s: calls.append((t, s.sched_priority)))
+    assert MIDDLEWARE_PRIORITY_OFFSET == 10
+    assert calls == [(21, 50), (22, 60), (23, 60), (24, 60), (25, 50)]
+    assert res.middleware_threads == 3
+    assert res.message == "SCHED_FIFO priority 50 on all 5 threads of this process (3 of the middleware's at 60)"
+    assert [middleware_priority(p) for p in (0, 1, 89, 90, 99)] == [0, 11, 99, 99, 99]
+
+
+def test_a_thread_without_a_name_is_the_nodes_own(tmp_path: Path) -> None:
+    """A thread that ended between the listing and the read of its name keeps the node's priority."""
+    task_dir = _tasks(tmp_path, [31, 32], {32: "dds.ev.0"})
+    (task_dir / "31" / "comm").unlink()
+    calls: list[tuple[int, int]] = []
+    set_process_scheduling(20, task_dir=task_dir, setscheduler=lambda t, p, s: calls.append((t, s.sched_priority)))
+    assert calls == [(31, 20), (32, 30)]
+
+
 def test_priority_0_puts_every_thread_back_on_normal_scheduling(tmp_path: Path) -> None:
     calls: list[tuple[int, int, int]] = []
-    res = set_process_scheduling(0, task_dir=_tasks(tmp_path, [5, 6]),
+    res = set_process_scheduling(0, task_dir=_tasks(tmp_path, [5, 6], {6: "dds.udp.7400"}),
                                  setscheduler=lambda t, p, s: calls.append((t, p, s.sched_priority)))
     assert calls == [(5, os.SCHED_OTHER, 0), (6, os.SCHED_OTHER, 0)] and res.applied
 
