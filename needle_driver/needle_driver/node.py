@@ -62,6 +62,12 @@ STREAM_PERIOD_S = 0.01
 DIAGNOSTICS_PERIOD_S = 1.0
 CLOCK_CHECK_PERIOD_S = 0.05  # steady time between checks of the ROS clock
 MAX_TRAJECTORIES_READ = 64  # trajectories read at once from the queue (needle_driver.supersede)
+# Trajectories kept queued for this node: 0.5 s of a 200 Hz closed loop. A driver that got no
+# CPU for longer than its queue lasts lost the oldest, and the oldest is the plan from rest the
+# corrections after it splice onto: with 10, each correction was then refused ("the trajectory
+# must start at rest") and nothing moved (tests/integration/test_driver_hardware.py, a driver
+# frozen while 30 corrections queue). The planner's publisher keeps as many.
+TRAJECTORY_QUEUE_DEPTH = 100
 SPLICE_NOTE_PERIOD_S = 0.1  # accepted splices reach the log and /diagnostics at most this often (s)
 
 _F = TypeVar("_F", bound=Callable[..., Any])
@@ -393,7 +399,7 @@ class DriverNode(LifecycleNode):
         self._link = link
         self._motor_pub = self.create_publisher(JointState, "/needle/motor_states", 10)
         self._entities.append(self._motor_pub)
-        qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+        qos = QoSProfile(depth=TRAJECTORY_QUEUE_DEPTH, reliability=ReliabilityPolicy.RELIABLE)
         self._alive_writers = None
         if config.source_lease_s > 0.0:
             qos.liveliness = LivelinessPolicy.AUTOMATIC

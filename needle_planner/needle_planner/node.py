@@ -51,6 +51,7 @@ __all__ = ["PlannerNode", "main", "PARAMETERS"]
 MODES = ("open_loop", "closed_loop")
 DRIVER_STOP_MARK = "queued step(s) dropped; holding position"  # the driver's event when it aborts a trajectory
 MATCH_SETTLE_S = 0.5  # a goal's first trajectory waits this long after the newest subscriber match
+TRAJECTORY_QUEUE_DEPTH = 100  # /needle/joint_trajectory's history: the driver's queue (0.5 s at 200 Hz)
 WATCHDOG_MARK = "watchdog:"  # the driver's stop events that say it lost this node, not that it refused to go on
 RESUME_WAIT_S = 0.1  # after a watchdog stop, the re-plan waits this long for the motors to settle at rest (s)
 # ... and for the driver's event that its count is final (the hardware reported what ran past the cut);
@@ -183,7 +184,7 @@ class PlannerNode(Node):
 
     Publications
     ------------
-    /needle/joint_trajectory (trajectory_msgs/JointTrajectory, reliable, depth 10):
+    /needle/joint_trajectory (trajectory_msgs/JointTrajectory, reliable, depth 100):
     positions and velocities at every point; header.stamp is the trajectory's
     start, and a trajectory replaces the running one from that instant.
 
@@ -275,7 +276,10 @@ class PlannerNode(Node):
         # Best effort matches both reliable and best-effort publishers of the inputs.
         self.inputs.create_subscription(DiagnosticArray, topic("/diagnostics"), self._on_diagnostics,
                                         qos_profile_sensor_data)
-        traj_qos = QoSProfile(depth=10, reliability=QoSReliabilityPolicy.RELIABLE)
+        # As deep as the driver's queue (needle_driver.node.TRAJECTORY_QUEUE_DEPTH): a reliable
+        # writer keeps only its last `depth` messages for a reader that has not taken them, so
+        # a driver without the CPU for a while still finds the plan its corrections splice onto.
+        traj_qos = QoSProfile(depth=TRAJECTORY_QUEUE_DEPTH, reliability=QoSReliabilityPolicy.RELIABLE)
         # An offered lease no longer than the driver's requested one keeps the two
         # compatible and lets the driver trip its watchdog when this process dies.
         traj_qos.liveliness = LivelinessPolicy.AUTOMATIC

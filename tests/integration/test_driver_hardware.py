@@ -488,6 +488,51 @@ def test_a_burst_of_splices_runs_the_newest_and_answers_or_counts_every_one(ros_
     assert rig.diag["hardware_sim"]["violations.total"] == "0"
 
 
+def test_a_driver_frozen_while_the_plan_and_its_corrections_queue_runs_the_plan_then_the_newest(
+        ros_graph: RosGraph) -> None:
+    # A driver that gets no CPU for a while (a loaded machine, a lower priority than the loop)
+    # finds the plan and every correction after it queued. The plan from rest must not be
+    # dropped for them: with a queue of 10, 30 corrections pushed it out, and the driver refused
+    # each correction as "the trajectory must start at rest" while the planner waited for a
+    # motion that never began.
+    import re
+
+    from needle_core.trajectory import HermiteTrajectory
+
+    rig = Rig(ros_graph)
+    deep = ros_graph.node.create_publisher(JointTrajectory, "/needle/joint_trajectory",
+                                           QoSProfile(depth=200, reliability=ReliabilityPolicy.RELIABLE))
+    wait_for(lambda: deep.get_subscription_count() > 0, timeout_s=20.0, what="the driver matched to this publisher")
+    names, t, pos, vel = malformed.insertion(depth_m=0.003, duration_s=3.0, n=11)
+    t0 = time.time() + 1.5  # the plan starts at its stamp, after the thaw
+    plan = malformed.to_msg(names, t, pos, vel)
+    plan.header.stamp.sec, plan.header.stamp.nanosec = int(t0), int(round((t0 - int(t0)) * 1e9))
+    at = t0 + 1.2
+    s = HermiteTrajectory(t, pos, vel).sample(np.array([at - t0]))
+    n = 30
+    corrections = []
+    for k in range(n):
+        end = s.q[0].copy()
+        end[0] = 0.003 + 0.0001 * (k + 1)
+        msg = malformed.to_msg(names, np.array([0.0, 2.0]), np.vstack((s.q[0], end)),
+                               np.vstack((s.qd[0], np.zeros_like(end))))
+        msg.header.stamp.sec, msg.header.stamp.nanosec = int(at), int(round((at - int(at)) * 1e9))
+        corrections.append(msg)
+    mark = len(rig.events)
+    rig.driver.signal(signal.SIGSTOP)
+    try:
+        deep.publish(plan)
+        for msg in corrections:
+            deep.publish(msg)
+    finally:
+        rig.driver.signal(signal.SIGCONT)
+    first = rig.event("accepted trajectory 1", after=mark)
+    assert abs(float(re.search(r"from t = ([0-9.]+) s", first).group(1)) - t0) < 0.05, first
+    _settled(rig, [300 + 10 * n, 0], timeout_s=20.0)
+    assert not [e for e in rig.events[mark:] if e.startswith("rejected")], rig.events[mark:]
+    assert rig.diag["hardware_sim"]["violations.total"] == "0"
+
+
 def test_malformed_trajectories_rejected_node_alive_and_backend_failures(ros_graph: RosGraph) -> None:
     rig = Rig(ros_graph, configure=False)
     # Hardware backends fail at configure, with the reason, and the node stays up.
