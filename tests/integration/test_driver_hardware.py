@@ -451,6 +451,19 @@ def test_with_sim_time_driver_and_hardware_follow_the_clock(ros_graph: RosGraph)
     assert rig.diag["hardware_sim"]["violations.total"] == "0"
 
 
+def _corrections(names: Any, q: Any, qd: Any, *, at_s: float, n: int) -> list[JointTrajectory]:
+    """``n`` corrections splicing at ``at_s`` from the state (q, qd), the k-th ending at rest at
+    3 mm + (k + 1) * 0.1 mm 2 s later: each valid alone, the newest ends 10 * n steps past 3 mm."""
+    out = []
+    for k in range(n):
+        end = np.array(q, dtype=float)
+        end[0] = 0.003 + 0.0001 * (k + 1)
+        msg = malformed.to_msg(names, np.array([0.0, 2.0]), np.vstack((q, end)), np.vstack((qd, np.zeros_like(end))))
+        msg.header.stamp.sec, msg.header.stamp.nanosec = int(at_s), int(round((at_s - int(at_s)) * 1e9))
+        out.append(msg)
+    return out
+
+
 def test_a_burst_of_splices_runs_the_newest_and_answers_or_counts_every_one(ros_graph: RosGraph) -> None:
     # A closed loop that the driver falls behind: eight corrections, all splicing at the same
     # instant, published at once. Each alone is valid; they end 0.1 mm apart. Whether the
@@ -470,12 +483,7 @@ def test_a_burst_of_splices_runs_the_newest_and_answers_or_counts_every_one(ros_
     assert s.qd[0][0] > 0.0  # moving at the splice
     mark = len(rig.events)
     n = 8
-    for k in range(n):
-        end = s.q[0].copy()
-        end[0] = 0.003 + 0.0001 * (k + 1)
-        msg = malformed.to_msg(names, np.array([0.0, 2.0]), np.vstack((s.q[0], end)),
-                               np.vstack((s.qd[0], np.zeros_like(end))))
-        msg.header.stamp.sec, msg.header.stamp.nanosec = int(at), int(round((at - int(at)) * 1e9))
+    for msg in _corrections(names, s.q[0], s.qd[0], at_s=at, n=n):
         rig.publish(msg)
     _settled(rig, [300 + 10 * n, 0])
 
@@ -510,14 +518,7 @@ def test_a_driver_frozen_while_the_plan_and_its_corrections_queue_runs_the_plan_
     at = t0 + 1.2
     s = HermiteTrajectory(t, pos, vel).sample(np.array([at - t0]))
     n = 30
-    corrections = []
-    for k in range(n):
-        end = s.q[0].copy()
-        end[0] = 0.003 + 0.0001 * (k + 1)
-        msg = malformed.to_msg(names, np.array([0.0, 2.0]), np.vstack((s.q[0], end)),
-                               np.vstack((s.qd[0], np.zeros_like(end))))
-        msg.header.stamp.sec, msg.header.stamp.nanosec = int(at), int(round((at - int(at)) * 1e9))
-        corrections.append(msg)
+    corrections = _corrections(names, s.q[0], s.qd[0], at_s=at, n=n)
     mark = len(rig.events)
     rig.driver.signal(signal.SIGSTOP)
     try:
