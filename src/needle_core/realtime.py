@@ -19,8 +19,9 @@ message). At the application's priority a delivery waited for a core behind
 whichever callbacks held both: a ``SCHED_FIFO`` thread is not preempted by
 another of the same priority, and the driver's splice or a simulator's tick
 holds a core for 2-7 ms. Above it, a message reaches its reader's queue when it
-is sent (the measurements: docs/reliability.md, "The loop's rate on a shared
-machine").
+is sent (the measurements: docs/reliability.md, "The priorities that made the
+reach hold"). A process allowed the node's priority but not the middleware's
+(``ulimit -r`` between the two) keeps its middleware's threads at the node's.
 
 A ``SCHED_FIFO`` thread runs until it blocks, ahead of every normal one;
 Linux keeps 5 % of each second for the others (``kernel.sched_rt_runtime_us``),
@@ -135,11 +136,20 @@ def set_process_scheduling(
     policy = os.SCHED_FIFO if priority > 0 else os.SCHED_OTHER
     param, mw_param = os.sched_param(priority), os.sched_param(middleware_priority(priority))
     what = f"SCHED_FIFO priority {priority}" if priority > 0 else "SCHED_OTHER"
-    done = mw = 0
+    done = mw = held = 0
     for tid in _thread_ids(task_dir):
         middleware = is_middleware_thread(tid, task_dir=task_dir)
         try:
-            setscheduler(tid, policy, mw_param if middleware else param)
+            try:
+                setscheduler(tid, policy, mw_param if middleware else param)
+            except PermissionError:
+                if not middleware or mw_param.sched_priority == priority:
+                    raise
+                # Allowed the node's priority but not above it (`ulimit -r` between the two):
+                # the middleware's thread runs at the node's priority, as before the offset.
+                setscheduler(tid, policy, param)
+                held += 1
+                middleware = False
         except ProcessLookupError:
             continue  # the thread ended since the listing
         except PermissionError as exc:
@@ -150,11 +160,14 @@ def set_process_scheduling(
                 f"running with the scheduling it was started with{part}"))
         done += 1
         mw += middleware
+    notes = []
     if priority > 0 and mw:
-        return SchedulingResult(True, priority, done, (
-            f"{what} on all {done} threads of this process ({mw} of the middleware's at "
-            f"{middleware_priority(priority)})"), mw)
-    return SchedulingResult(True, priority, done, f"{what} on all {done} threads of this process", mw)
+        notes.append(f"{mw} of the middleware's at {middleware_priority(priority)}")
+    if held:
+        notes.append(f"{held} of the middleware's at {priority}: refused {middleware_priority(priority)} "
+                     f"(`ulimit -r` < {middleware_priority(priority)})")
+    extra = f" ({'; '.join(notes)})" if notes else ""
+    return SchedulingResult(True, priority, done, f"{what} on all {done} threads of this process{extra}", mw)
 
 
 def thread_policies(pid: int | str = "self", *, proc_root: Path = Path("/proc")) -> dict[int, tuple[int, int]]:

@@ -69,6 +69,24 @@ def test_the_middlewares_threads_go_ten_above_the_rest_and_no_higher_than_99(tmp
     assert [middleware_priority(p) for p in (0, 1, 89, 90, 99)] == [0, 11, 99, 99, 99]
 
 
+def test_a_limit_between_the_node_and_the_middleware_keeps_the_middleware_at_the_nodes(tmp_path: Path) -> None:
+    """`ulimit -r 50` and realtime_priority 50: the node runs at 50, its middleware's threads too
+    (refused 60), and the message says so; before the offset this process ran at 50 throughout."""
+    comms = {41: "planner", 42: "dds.udp.7410"}
+    calls: list[tuple[int, int]] = []
+
+    def limit_50(tid: int, policy: int, param: os.sched_param) -> None:
+        if param.sched_priority > 50:
+            raise PermissionError(1, "Operation not permitted")
+        calls.append((tid, param.sched_priority))
+
+    res = set_process_scheduling(50, task_dir=_tasks(tmp_path, list(comms), comms), setscheduler=limit_50)
+    assert res.applied and res.threads == 2 and res.middleware_threads == 0
+    assert calls == [(41, 50), (42, 50)]
+    assert res.message == ("SCHED_FIFO priority 50 on all 2 threads of this process (1 of the middleware's at 50: "
+                           "refused 60 (`ulimit -r` < 60))")
+
+
 def test_a_thread_without_a_name_is_the_nodes_own(tmp_path: Path) -> None:
     """A thread that ended between the listing and the read of its name keeps the node's priority."""
     task_dir = _tasks(tmp_path, [31, 32], {32: "dds.ev.0"})
