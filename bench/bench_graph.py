@@ -375,9 +375,9 @@ def _reach(loop: dict[str, Any]) -> tuple[bool, str]:
 
 
 def _closed_loop_realtime(graph: Any, tmp: str, run: int = 1) -> dict[str, Any]:
-    """The 200 Hz loop again, in a graph brought up with every node on SCHED_FIFO
-    (``realtime_priority`` REALTIME_PRIORITY, as a controller manager runs its loop), this
-    observer on the same priority while it measures: it stands in for the driver's
+    """The 200 Hz loop again, in a graph brought up on SCHED_FIFO (``realtime_priority``
+    REALTIME_PRIORITY, as a controller manager runs its loop; the driver at it too, the loop's
+    nodes LOOP_PRIORITY_OFFSETS above), this observer at REALTIME_PRIORITY while it measures: it stands in for the driver's
     subscriber, and a normal-priority process behind four real-time ones would see every
     message late. Where the machine refuses SCHED_FIFO, the reason instead of figures."""
     from needle_core.realtime import MIDDLEWARE_PRIORITY_OFFSET, set_process_scheduling

@@ -138,18 +138,10 @@ def set_process_scheduling(
     what = f"SCHED_FIFO priority {priority}" if priority > 0 else "SCHED_OTHER"
     done = mw = held = 0
     for tid in _thread_ids(task_dir):
-        middleware = is_middleware_thread(tid, task_dir=task_dir)
+        # The middleware's threads: above the node's, else (`ulimit -r` between the two) at it.
+        wanted = (mw_param, param) if is_middleware_thread(tid, task_dir=task_dir) and mw_param != param else (param,)
         try:
-            try:
-                setscheduler(tid, policy, mw_param if middleware else param)
-            except PermissionError:
-                if not middleware or mw_param.sched_priority == priority:
-                    raise
-                # Allowed the node's priority but not above it (`ulimit -r` between the two):
-                # the middleware's thread runs at the node's priority, as before the offset.
-                setscheduler(tid, policy, param)
-                held += 1
-                middleware = False
+            got = _first_allowed(tid, policy, wanted, setscheduler)
         except ProcessLookupError:
             continue  # the thread ended since the listing
         except PermissionError as exc:
@@ -158,16 +150,32 @@ def set_process_scheduling(
                 f"realtime_priority {priority} not applied ({exc.strerror or exc}): this process may not "
                 f"use SCHED_FIFO (it needs root, CAP_SYS_NICE or `ulimit -r` >= {priority}); "
                 f"running with the scheduling it was started with{part}"))
+        if len(wanted) > 1:
+            mw += got is mw_param
+            held += got is param
         done += 1
-        mw += middleware
     notes = []
-    if priority > 0 and mw:
+    if mw:
         notes.append(f"{mw} of the middleware's at {middleware_priority(priority)}")
     if held:
         notes.append(f"{held} of the middleware's at {priority}: refused {middleware_priority(priority)} "
                      f"(`ulimit -r` < {middleware_priority(priority)})")
     extra = f" ({'; '.join(notes)})" if notes else ""
     return SchedulingResult(True, priority, done, f"{what} on all {done} threads of this process{extra}", mw)
+
+
+def _first_allowed(tid: int, policy: int, params: tuple[os.sched_param, ...],
+                   setscheduler: Callable[[int, int, os.sched_param], None]) -> os.sched_param:
+    """Thread ``tid`` at the first of ``params`` the process is allowed; the one set (the last
+    one's PermissionError if none is)."""
+    for param in params[:-1]:
+        try:
+            setscheduler(tid, policy, param)
+            return param
+        except PermissionError:
+            continue
+    setscheduler(tid, policy, params[-1])
+    return params[-1]
 
 
 def thread_policies(pid: int | str = "self", *, proc_root: Path = Path("/proc")) -> dict[int, tuple[int, int]]:
