@@ -1,5 +1,5 @@
 """Executor benchmark: CPU of one 500 Hz subscriber, rclpy's Python executor vs its C++ one
-and vs the planner's SubscriptionSpinner.
+and vs the nodes' NodeSpinner.
 
 The rig's 500 Hz topics (hardware_sim's ticks, tissue_sim, the planner's inputs) cost
 most of the CPU the graph uses. ``rclpy.experimental.EventsExecutor`` was tried on them
@@ -14,12 +14,16 @@ events
     ``spin_once(timeout_sec=0.5)`` waits).
 
 spinner
-    The same subscriber on ``needle_planner.spinner.SubscriptionSpinner`` (one rcl wait
+    The same subscriber on ``needle_ros.spinner.NodeSpinner`` (one rcl wait
     set, each message taken straight into its callback), spun the same way: what the
-    planner's inputs node runs on.
+    planner's inputs node, the driver's node and hardware_sim run on.
+timer
+    A node with a 500 Hz timer that publishes that message (hardware_sim's tick), on
+    ``SingleThreadedExecutor`` (baseline: its timer path also reads the callback's
+    signature on every call) and on the ``NodeSpinner``.
 
-``events_cpu_over_baseline`` and ``spinner_cpu_over_baseline`` are the ratios of the CPU
-shares (below 1: cheaper).
+``events_cpu_over_baseline``, ``spinner_cpu_over_baseline`` and
+``timer_spinner_cpu_over_baseline`` are the ratios of the CPU shares (below 1: cheaper).
 
     .venv/bin/python bench/bench_executor.py
 """
@@ -67,16 +71,24 @@ from rclpy.experimental import EventsExecutor
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
 sys.path.insert(0, sys.argv[3])
-from needle_planner.spinner import SubscriptionSpinner
+from needle_ros.spinner import NodeSpinner
 rclpy.init()
 quiet = [Parameter("start_type_description_service", Parameter.Type.BOOL, False)]
 node = rclpy.create_node("bench_executor_sub", start_parameter_services=False, parameter_overrides=quiet)
 got = {"n": 0, "t0": None}
 def on_msg(_msg):
     got["n"] += 1
-node.create_subscription(JointState, "/bench/joint_states", on_msg, 10)
-if sys.argv[1] == "spinner":
-    ex = SubscriptionSpinner(node)
+if sys.argv[1].startswith("timer_"):  # the tick: a timer that publishes, no subscription
+    pub = node.create_publisher(JointState, "/bench/ticks", 10)
+    tick_msg = JointState(name=["insertion", "theta2", "theta3"], position=[0.0] * 3, velocity=[0.0] * 3)
+    def tick():
+        pub.publish(tick_msg)
+        on_msg(None)
+    node.create_timer(1.0 / float(sys.argv[4]), tick)
+else:
+    node.create_subscription(JointState, "/bench/joint_states", on_msg, 10)
+if sys.argv[1] in ("spinner", "timer_spinner"):
+    ex = NodeSpinner(node)
 else:
     ex = EventsExecutor() if sys.argv[1] == "events" else SingleThreadedExecutor()
     ex.add_node(node)
@@ -94,7 +106,7 @@ print(json.dumps({"cpu_share": cpu, "msgs_per_s": (got["n"] - n0) / wall}), flus
 
 
 def _subscriber(mode: str, env: dict[str, str]) -> dict[str, float]:
-    out = subprocess.run([sys.executable, "-c", _SUB, mode, str(WINDOW_S), str(ROOT / "needle_planner")], env=env,
+    out = subprocess.run([sys.executable, "-c", _SUB, mode, str(WINDOW_S), str(ROOT / "src"), str(RATE_HZ)], env=env,
                          capture_output=True,
                          text=True, timeout=WINDOW_S + 60.0, check=True)
     return {k: float(v) for k, v in json.loads(out.stdout.strip().splitlines()[-1]).items()}
@@ -110,6 +122,8 @@ def run() -> dict[str, Any]:
         base = _subscriber("single_threaded", env)
         events = _subscriber("events", env)
         spinner = _subscriber("spinner", env)
+        timer_base = _subscriber("timer_single_threaded", env)
+        timer_spinner = _subscriber("timer_spinner", env)
     finally:
         pub.terminate()
         pub.wait(timeout=10.0)
@@ -123,6 +137,11 @@ def run() -> dict[str, Any]:
         "spinner_cpu_share": spinner["cpu_share"],
         "spinner_msgs_per_s": spinner["msgs_per_s"],
         "spinner_cpu_over_baseline": spinner["cpu_share"] / base["cpu_share"],
+        "timer_baseline_cpu_share": timer_base["cpu_share"],
+        "timer_baseline_ticks_per_s": timer_base["msgs_per_s"],
+        "timer_spinner_cpu_share": timer_spinner["cpu_share"],
+        "timer_spinner_ticks_per_s": timer_spinner["msgs_per_s"],
+        "timer_spinner_cpu_over_baseline": timer_spinner["cpu_share"] / timer_base["cpu_share"],
     }
 
 

@@ -22,6 +22,7 @@ from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallba
 from rclpy.qos import HistoryPolicy, LivelinessPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.serialization import deserialize_message
 from rclpy.subscription import Subscription
+from rclpy.subscription_content_filter_options import ContentFilterOptions
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Header, String
 from std_srvs.srv import Trigger
@@ -36,6 +37,7 @@ from needle_core.lifeline import LifelineWatch, lifeline_name, sender_process_ke
 from needle_core.profiles import load_profile
 from needle_core.stop_signal import quiet_sigint
 from needle_interfaces.msg import StepPulseTrain
+from needle_ros.spinner import NodeSpinner
 
 from .backends import MOTORS, BACKENDS, BackendOptions, OutgoingChunk, make_backend
 from .conversions import (
@@ -61,6 +63,9 @@ LINK_TOPIC = "/needle/step_link"
 STREAM_PERIOD_S = 0.01
 DIAGNOSTICS_PERIOD_S = 1.0
 CLOCK_CHECK_PERIOD_S = 0.05  # steady time between checks of the ROS clock
+# The lease watch's content filter: false for every message, so it delivers none; the
+# liveliness of the writers it matches is reported all the same.
+LEASE_WATCH_FILTER = "header.frame_id <> header.frame_id"
 MAX_TRAJECTORIES_READ = 64  # trajectories read at once from the queue (needle_driver.supersede)
 # Trajectories kept queued for this node: 0.5 s of a 200 Hz closed loop. A driver that got no
 # CPU for longer than its queue lasts lost the oldest, and the oldest is the plan from rest the
@@ -407,10 +412,15 @@ class DriverNode(LifecycleNode):
             # The lease is watched on the safety thread, so a lost source is acted on at once,
             # not after the trajectories queued on this node's executor. That subscription takes
             # the messages raw (no deserialisation); the node's own one has the same lease, so
-            # both match exactly the publishers that offer one.
+            # both match exactly the publishers that offer one. It wants the lease, not the
+            # messages: a content filter no message passes (LEASE_WATCH_FILTER) keeps the
+            # safety thread from waking for each of them. A middleware without content
+            # filters delivers them, and the callback drops them.
             self._lease_watch = self.safety.create_subscription(
                 JointTrajectory, TRAJECTORY_TOPIC, lambda _raw: None, qos, raw=True,
-                event_callbacks=SubscriptionEventCallbacks(liveliness=self._on_liveliness))
+                event_callbacks=SubscriptionEventCallbacks(liveliness=self._on_liveliness),
+                content_filter_options=ContentFilterOptions(filter_expression=LEASE_WATCH_FILTER,
+                                                            expression_parameters=[]))
         # Raw: the bytes are read by needle_driver.trajectory_wire (no Python object per point).
         self._trajectories = self.create_subscription(JointTrajectory, TRAJECTORY_TOPIC, self._on_trajectory, qos,
                                                       raw=True)
@@ -802,7 +812,15 @@ def main(args: list[str] | None = None) -> None:
         safety = SingleThreadedExecutor()
         safety.add_node(node.safety)
         threading.Thread(target=_spin_safety, args=(safety,), name="driver_safety", daemon=True).start()
-        rclpy.spin(node)
+        # The node's own callbacks (trajectories, the stream and state timers, the lifecycle and
+        # parameter services) from one wait set, no executor: at ~400 wakes a second its cost
+        # per wake is much of this node's CPU (needle_ros.spinner, bench_executor). The
+        # lifecycle transitions' timers and subscriptions are served from the next wake.
+        spinner = NodeSpinner(node)
+        try:
+            spinner.spin()
+        finally:
+            spinner.destroy()
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except Exception:

@@ -19,6 +19,7 @@ import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import Point, PoseStamped
 from needle_core import realtime
+from needle_ros.spinner import NodeSpinner
 from needle_core.clock_watch import ClockWatch
 from needle_core.errors import NeedleError
 from needle_core.heap import freeze_startup_heap
@@ -43,7 +44,6 @@ from std_msgs.msg import String
 from trajectory_msgs.msg import JointTrajectory
 
 from . import conversions as cv
-from .spinner import SubscriptionSpinner
 from .trajectory_wire import hermite_to_cdr
 
 __all__ = ["PlannerNode", "main", "PARAMETERS"]
@@ -242,8 +242,8 @@ class PlannerNode(Node):
         # which at these rates took half a core; the services and the action stay here.
         # Its own arguments only: a launcher's "-r __node:=<name>" renames this node, not that one;
         # its topics are named as this node resolves them, so the command line's remaps hold.
-        # It is spun by a SubscriptionSpinner (subscriptions only): no parameter or
-        # type-description services on it, nothing would answer them.
+        # It is spun by a NodeSpinner on the inputs thread, with no parameter or type-description
+        # services: the parameters are the planner's, on its own node.
         self.inputs = rclpy.create_node(
             f"{self.get_name()}_inputs", context=self.context, use_global_arguments=False,
             start_parameter_services=False,
@@ -821,7 +821,7 @@ def main(args: list[str] | None = None) -> None:
     # measurements are spun apart, on one thread (see PlannerNode.__init__).
     executor = MultiThreadedExecutor(num_threads=3)
     executor.add_node(node)
-    inputs = SubscriptionSpinner(node.inputs)
+    inputs = NodeSpinner(node.inputs)
     spinner = threading.Thread(target=_spin_inputs, args=(inputs,), name="planner_inputs", daemon=True)
     spinner.start()
     try:
@@ -844,10 +844,10 @@ def main(args: list[str] | None = None) -> None:
         rclpy.try_shutdown()
 
 
-def _spin_inputs(spinner: SubscriptionSpinner) -> None:
+def _spin_inputs(spinner: NodeSpinner) -> None:
     # Not rclpy's C++ events executor, though it costs less CPU: in the fault suite its
     # subscriptions stopped delivering after their publisher was killed and restarted. Nor
-    # SingleThreadedExecutor: it costs more CPU per message (needle_planner.spinner, bench_executor).
+    # SingleThreadedExecutor: it costs more CPU per message (needle_ros.spinner, bench_executor).
     try:
         spinner.spin()
     except Exception:

@@ -29,6 +29,7 @@ from needle_core.stop_signal import quiet_sigint
 from needle_core.motor_sim import HardwareModel
 from needle_core.profiles import load_profile
 from needle_interfaces.msg import StageLoad, StepPulseTrain
+from needle_ros.spinner import NodeSpinner
 
 from .hardware_conversions import (
     abort_done_msg,
@@ -265,7 +266,13 @@ def main(args: list[str] | None = None) -> None:
         node = HardwareSimNode()
         freeze_startup_heap()  # full collector passes then skip start-up's objects (needle_core.heap)
         realtime.apply_at_start(node.realtime_priority, node.get_logger())
-        rclpy.spin(node)
+        # One wait set, no executor: its per-wake cost is most of this node's CPU at ~700 wakes
+        # a second (ticks, chunks, loads); needle_ros.spinner, bench_executor.
+        spinner = NodeSpinner(node)
+        try:
+            spinner.spin()
+        finally:
+            spinner.destroy()
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except (NeedleError, InvalidParameterValueException, InvalidParameterTypeException) as exc:
