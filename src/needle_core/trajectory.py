@@ -20,6 +20,8 @@ velocity and acceleration are zero (the trajectory has finished or not begun).
 
 from __future__ import annotations
 
+import math
+from bisect import bisect_right
 from dataclasses import dataclass
 from typing import NamedTuple, Protocol
 
@@ -113,6 +115,7 @@ class PiecewiseCubic:
     def _set_segments(self, breaks_s: F64, coeffs: F64) -> None:
         """Store already validated breakpoints (K,) and coefficients (K - 1, 4, n)."""
         self._breaks = breaks_s
+        self._breaks_list: list[float] = breaks_s.tolist()  # for one time's segment (bisect)
         self._coeffs = coeffs
         self._t0_s = float(breaks_s[0])
         self._tf_s = float(breaks_s[-1])
@@ -135,6 +138,10 @@ class PiecewiseCubic:
 
     def sample(self, t_s: ArrayLike) -> TrajSample:
         """Positions, velocities and accelerations at ``t_s`` (scalar or shape (T,))."""
+        if isinstance(t_s, float):  # np.float64 too: one time, no array round trip (a correction samples ~10)
+            if not math.isfinite(t_s):
+                raise TrajectoryError(f"t_s: every value must be finite, got {[float(t_s)]!r}")
+            return self._sample_one(float(t_s))
         t = np.asarray(t_s, dtype=np.float64)
         t1 = _finite(t.reshape(-1), "t_s")
         if t.ndim == 0:
@@ -161,10 +168,10 @@ class PiecewiseCubic:
 
     def _sample_one(self, t_s: float) -> TrajSample:
         """``sample`` at one finite time: the same arithmetic on one segment's row."""
-        b = self._breaks
+        b = self._breaks_list
         tc = min(max(t_s, self._t0_s), self._tf_s)
-        seg = min(max(int(np.searchsorted(b, tc, side="right")) - 1, 0), b.shape[0] - 2)
-        tau = tc - float(b[seg])
+        seg = min(max(bisect_right(b, tc) - 1, 0), len(b) - 2)  # np.searchsorted's side="right"
+        tau = tc - b[seg]
         a0, a1, a2, a3 = self._coeffs[seg]
         q = a0 + tau * (a1 + tau * (a2 + tau * a3))
         if t_s < self._t0_s or t_s > self._tf_s:
