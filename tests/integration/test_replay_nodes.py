@@ -83,6 +83,11 @@ def _activate(graph: RosGraph, name: str) -> None:
 
 def record_graph_run(graph: RosGraph, bag: Path) -> None:
     params: dict[str, Any] = {"profile": PROFILE, "use_sim_time": True}
+    # The recorder first: each node then matches its readers as it creates its writers. Started
+    # after them, a writer could match the recorder only after its first message (DDS
+    # discovery runs on each side apart), and that message, seen by tissue_sim but not
+    # recorded, made the replay's outputs one tick late (seen once, in a fresh clone's run).
+    rec = start_recorder(graph, bag)
     procs = [
         graph.spawn("needle_sim", "hardware_sim", params=params),
         graph.spawn("needle_sim", "tissue_sim", params=params),
@@ -95,7 +100,6 @@ def record_graph_run(graph: RosGraph, bag: Path) -> None:
     traj_pub = node.create_publisher(JointTrajectory, "/needle/joint_trajectory", RELIABLE)
     pulses = graph.collect(StepPulseTrain, "/needle/step_pulses", qos=RELIABLE)
     poses = graph.collect(PoseStamped, "/needle/tip_pose")
-    rec = start_recorder(graph, bag)
     compared = ("/clock", "/needle/joint_trajectory", "/needle/step_pulses", "/needle/joint_states",
                 "/needle/tip_pose", "/needle/tissue_state")
     wait_for(lambda: recording(rec, node, compared) and traj_pub.get_subscription_count() >= 2,
@@ -123,12 +127,29 @@ def record_graph_run(graph: RosGraph, bag: Path) -> None:
     assert all(p.alive() for p in procs), [p.output()[-2000:] for p in procs if not p.alive()]
 
 
+def _inputs_recorded(bag: Path) -> bool:
+    """Every tip pose in the bag has its joint state there too (the first included)."""
+    first: dict[str, int] = {}
+    count: dict[str, int] = {}
+    for rec, msg in read_decoded(bag, topics=["/needle/joint_states", "/needle/tip_pose"]):
+        first.setdefault(rec.topic, _ns(msg.header.stamp))
+        count[rec.topic] = count.get(rec.topic, 0) + 1
+    js, tp = "/needle/joint_states", "/needle/tip_pose"
+    return js in first and tp in first and first[js] <= first[tp] and count[js] >= count[tp]
+
+
 @pytest.fixture(scope="module")
 def graph_bag(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    tmp = tmp_path_factory.mktemp("graph_run")
-    with RosGraph(tmp_dir=tmp) as graph:
-        record_graph_run(graph, tmp / "bag")
-    return tmp / "bag"
+    # A recording whose first joint state did not reach the recorder (a writer matches a new
+    # reader on its own time) is recorded again: the replays compare against the bag, so it
+    # must hold every input the node saw.
+    for attempt in range(3):
+        tmp = tmp_path_factory.mktemp("graph_run")
+        with RosGraph(tmp_dir=tmp) as graph:
+            record_graph_run(graph, tmp / "bag")
+        if _inputs_recorded(tmp / "bag"):
+            return tmp / "bag"
+    raise AssertionError(f"3 recordings each missed a joint state that tissue_sim answered (last: {tmp / 'bag'})")
 
 
 def test_driver_replay_is_bit_for_bit(graph_bag: Path) -> None:
