@@ -10,14 +10,14 @@ away. ``bench/bench_executor.py`` measures its CPU per message against
 ``SingleThreadedExecutor``'s (``spinner_cpu_over_baseline``).
 
 What it serves: subscriptions (callbacks taking the message, or the message and its
-``MessageInfo``), timers (callbacks without arguments, on any of the node's clocks, sim time included: rcl's timer and its
-guard condition do the timing), services (the parameter services and the node's own), and
-subscription/publisher event handlers (QoS warnings, liveliness). A node given to it must
-have no clients, action servers or other waitables. The entities are the node's at each wait,
-so a timer or subscription made in a callback (a lifecycle transition) is served from the next
-one; one made from another thread waits for :meth:`wake` or the next wake-up. Messages are
-taken in each subscription's order; a callback's exception leaves :meth:`spin`, as it leaves an
-executor's.
+``MessageInfo``), timers (callbacks without arguments, on any of the node's clocks, sim time
+included: rcl's timer and its guard condition do the timing), services (the parameter
+services and the node's own), and subscription/publisher event handlers (QoS warnings,
+liveliness). A node given to it must have no clients, guard conditions, action servers or
+other waitables. The entities are the node's at each wait, so a timer or subscription made in
+a callback (a lifecycle transition) is served from the next one; one made from another thread
+waits for :meth:`wake` or the next wake-up. Messages are taken in each subscription's order;
+a callback's exception leaves :meth:`spin`, as it leaves an executor's.
 """
 
 from __future__ import annotations
@@ -57,7 +57,8 @@ class NodeSpinner:
 
     def _check(self) -> None:
         others = [w for w in self._node.waitables if not isinstance(w, EventHandler)]
-        busy = [kind for kind, items in (("clients", list(self._node.clients)), ("waitables", others)) if items]
+        busy = [kind for kind, items in (("clients", list(self._node.clients)),
+                                         ("guard conditions", list(self._node.guards)), ("waitables", others)) if items]
         if busy:
             raise ValueError(f"node {self._node.get_name()!r}: has {', '.join(busy)}; a NodeSpinner serves "
                              f"subscriptions, timers and services only")

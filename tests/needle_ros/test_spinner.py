@@ -66,6 +66,13 @@ def test_a_node_with_a_client_is_refused_by_name(ros_graph: RosGraph) -> None:
             NodeSpinner(node)
     finally:
         node.destroy_node()
+    node = _inputs(ros_graph, "spinner_refuses_guards")
+    try:
+        node.create_guard_condition(lambda: None)  # nothing here would wait on it
+        with pytest.raises(ValueError, match="has guard conditions"):
+            NodeSpinner(node)
+    finally:
+        node.destroy_node()
 
 
 def test_a_callbacks_exception_leaves_spin(ros_graph: RosGraph) -> None:
