@@ -140,7 +140,7 @@ class PiecewiseCubic:
         """Positions, velocities and accelerations at ``t_s`` (scalar or shape (T,))."""
         if isinstance(t_s, float):  # np.float64 too: one time, no array round trip (a correction samples ~10)
             if not math.isfinite(t_s):
-                raise TrajectoryError(f"t_s: every value must be finite, got {[float(t_s)]!r}")
+                _finite(np.array([t_s], dtype=np.float64), "t_s")  # raises, with the array path's message
             return self._sample_one(float(t_s))
         t = np.asarray(t_s, dtype=np.float64)
         t1 = _finite(t.reshape(-1), "t_s")
