@@ -88,6 +88,35 @@ def _evaluate(coeffs: F64, breaks: F64) -> tuple[F64, F64, F64, F64, F64]:
 
 _KINDS = ("position", "position", "velocity", "acceleration")
 
+_CLEAR = 1e-9
+"""How far (relative) inside every limit ``_clear`` must find a trajectory to skip the full check."""
+
+
+def _clear(coeffs: F64, breaks: F64, pmin: F64, pmax: F64, vmax: F64, amax: F64) -> bool:
+    """True when every limit certainly holds: a quick test that only ever passes a trajectory.
+
+    Each segment in Bernstein form: the cubic lies within the hull of its four
+    control points, its (quadratic) velocity within the hull of its three, and
+    its acceleration, linear, peaks at an end. Each bound must lie inside its
+    limit by ``_CLEAR`` of it (so a different order of rounding cannot pass
+    what the full check would refuse); a trajectory that is not clear goes to
+    the full check, which decides and names the excess.
+    """
+    a0, a1, a2, a3 = np.ascontiguousarray(coeffs.transpose(1, 0, 2))  # each (S, n)
+    h = (breaks[1:] - breaks[:-1])[:, None]
+    ha3 = h * a3
+    acc = np.abs(np.concatenate((a2, a2 + 3.0 * ha3))).max(axis=0)  # half the ends' acceleration
+    if not (acc <= (0.5 * (1.0 - _CLEAR)) * amax).all():
+        return False
+    ha2, hha3 = h * a2, h * ha3
+    v_mid = a1 + ha2
+    speed = np.abs(np.concatenate((a1, v_mid, v_mid + ha2 + 3.0 * hha3))).max(axis=0)
+    if not (speed <= vmax * (1.0 - _CLEAR)).all():
+        return False
+    ctrl = np.concatenate((a0, a0 + h * a1 / 3.0, a0 + h * (a1 + v_mid) / 3.0, a0 + h * (v_mid + hha3)))
+    margin = _CLEAR * np.maximum(np.abs(pmin), np.abs(pmax))
+    return bool((ctrl.max(axis=0) <= pmax - margin).all() and (ctrl.min(axis=0) >= pmin + margin).all())
+
 
 def check_limits(
     traj: "Trajectory",
@@ -122,6 +151,12 @@ def check_limits(
     n = c.shape[2]
     if len(names) != n:
         raise TrajectoryError(f"names: {len(names)} names for {n} joints")
+    pmin = np.asarray(getattr(limits, "position_min"), dtype=np.float64)
+    pmax = np.asarray(getattr(limits, "position_max"), dtype=np.float64)
+    vmax = np.asarray(getattr(limits, "velocity_max"), dtype=np.float64)
+    amax = np.asarray(getattr(limits, "acceleration_max"), dtype=np.float64)
+    if n_samples == 0 and _clear(c, breaks, pmin, pmax, vmax, amax):
+        return []
     qf, qdf, qddf, tf, vf = _evaluate(c, breaks)
     if n_samples > 0:
         ts = np.linspace(traj.t0_s, traj.tf_s, n_samples)
@@ -129,10 +164,6 @@ def check_limits(
         qf, qdf, qddf = (np.hstack((x, y.T)) for x, y in ((qf, s.q), (qdf, s.qd), (qddf, s.qdd)))
         tf = np.hstack((tf, np.broadcast_to(ts, (n, ts.size))))
         vf = np.hstack((vf, np.ones((n, ts.size), dtype=bool)))
-    pmin = np.asarray(getattr(limits, "position_min"), dtype=np.float64)
-    pmax = np.asarray(getattr(limits, "position_max"), dtype=np.float64)
-    vmax = np.asarray(getattr(limits, "velocity_max"), dtype=np.float64)
-    amax = np.asarray(getattr(limits, "acceleration_max"), dtype=np.float64)
     # (n, 4, M): excess over the upper and lower position, the speed and the acceleration limit.
     excess = np.stack((qf - pmax[:, None], pmin[:, None] - qf, np.abs(qdf) - vmax[:, None],
                        np.abs(qddf) - amax[:, None]), axis=1)
