@@ -324,10 +324,13 @@ class HermiteTrajectory(PiecewiseCubic):
         c[:1] = _hermite_coefficients((t[1:2] - t[:1])[:, None], qa[:2], va[:2])
         if not (np.isfinite(qa[0]).all() and np.isfinite(va[0]).all() and np.isfinite(c[0]).all()):
             return HermiteTrajectory(t, qa, va)  # raises exactly as the constructor does
-        out = HermiteTrajectory.__new__(HermiteTrajectory)
-        out._set_segments(t, c)
-        out.knot_t_s, out.knot_q, out.knot_qd = self.knot_t_s, qa, va
-        return out
+        return _hermite_of_parts(t, qa, va, c)
+
+    def knots_from(self, k: int) -> "HermiteTrajectory":
+        """The trajectory from knot ``k`` on (0 <= k <= K - 2): its segments are this one's, unchanged."""
+        if not 0 <= k <= self.knot_t_s.shape[0] - 2:
+            raise TrajectoryError(f"knots_from: k={k} outside 0..{self.knot_t_s.shape[0] - 2}")
+        return _hermite_of_parts(self.knot_t_s[k:], self.knot_q[k:], self.knot_qd[k:], self._coeffs[k:])
 
     @classmethod
     def from_samples(cls, traj: Trajectory, t_s: ArrayLike) -> "HermiteTrajectory":
@@ -337,14 +340,27 @@ class HermiteTrajectory(PiecewiseCubic):
         return cls(t, s.q, s.qd)
 
 
+def _hermite_of_parts(t: F64, q: F64, qd: F64, coeffs: F64) -> HermiteTrajectory:
+    """A ``HermiteTrajectory`` of knots and segment coefficients that are already checked and agree."""
+    out = HermiteTrajectory.__new__(HermiteTrajectory)
+    out._set_segments(t, coeffs)
+    out.knot_t_s, out.knot_q, out.knot_qd = t, q, qd
+    return out
+
+
 def _hermite_coefficients(h: F64, q: F64, qd: F64) -> F64:
     """Local-time coefficients (K - 1, 4, n) of the cubic Hermite segments through the knots.
 
     ``h`` is the segment durations, shape (K - 1, 1); ``q``, ``qd`` the knot
     positions and velocities, shape (K, n).
     """
-    p0, p1, v0, v1 = q[:-1], q[1:], qd[:-1], qd[1:]
-    c = np.empty((h.shape[0], 4, q.shape[1]))
+    return _hermite_segments(h, q[:-1], q[1:], qd[:-1], qd[1:])
+
+
+def _hermite_segments(h: F64, p0: F64, p1: F64, v0: F64, v1: F64) -> F64:
+    """Coefficients (S, 4, n) of the cubic Hermite segments of durations ``h`` (S, 1) from
+    ``p0``, ``v0`` to ``p1``, ``v1`` (each (S, n))."""
+    c = np.empty((h.shape[0], 4, p0.shape[1]))
     c[:, 0, :] = p0
     c[:, 1, :] = v0
     c[:, 2, :] = (3.0 * (p1 - p0) / h - 2.0 * v0 - v1) / h
@@ -375,6 +391,8 @@ def splice(old: Trajectory, new: Trajectory, *, t_splice_s: float) -> HermiteTra
     if old.n_joints != new.n_joints:
         raise TrajectoryError(f"splice: joint counts differ ({old.n_joints} vs {new.n_joints})")
     ts = float(np.clip(t_splice_s, old.t0_s, old.tf_s))
+    if isinstance(old, HermiteTrajectory) and isinstance(new, HermiteTrajectory):
+        return _splice_hermite(old, new, ts)
     ob, oc = old.segment_coefficients()
     nb, _ = new.segment_coefficients()
     nb = _knot_times(new, nb)
@@ -389,6 +407,37 @@ def splice(old: Trajectory, new: Trajectory, *, t_splice_s: float) -> HermiteTra
         np.vstack((so.q, sn.q)),
         np.vstack((so.qd, sn.qd)),
     )
+
+
+def _splice_hermite(old: HermiteTrajectory, new: HermiteTrajectory, ts: float) -> HermiteTrajectory:
+    """``splice`` of two Hermite trajectories, the same knots and numbers without rebuilding
+    the segments it keeps: a Hermite segment depends on its two knots alone, so those of
+    ``old`` before its last knot ahead of ``ts``, and those of ``new`` between its knots after
+    ``ts`` (its last excepted: that knot is sampled, as in ``splice``), are reused; only the
+    two segments around ``ts`` and the last one are computed."""
+    k = int(np.searchsorted(old.knot_t_s, ts, side="left"))  # old's knots before ts
+    j = int(np.searchsorted(new.knot_t_s, ts, side="right"))  # new's first knot after ts
+    after = new.knot_t_s[j:]
+    if after.size == 0:
+        raise TrajectoryError(f"splice: new trajectory ends at {new.tf_s} s, not after t_splice_s={ts} s")
+    at = old._sample_one(ts)
+    # new sampled at its knots: at each but the last, the local time is 0, so that segment's a0 and a1.
+    end = new._sample_one(new.tf_s)
+    t = np.concatenate((old.knot_t_s[:k], [ts], after))
+    q = np.concatenate((old.knot_q[:k], at.q[None, :], new.knot_q[j:-1], end.q[None, :]))
+    qd = np.concatenate((old.knot_qd[:k], at.qd[None, :], new.knot_qd[j:-1], end.qd[None, :]))
+    m = t.size - 1  # segments
+    lo = max(k - 1, 0)  # the first segment computed: the one ending at ts (none when ts is old's start)
+    redo = np.array(sorted({*range(lo, k + 1), m - 1}))
+    part = _hermite_segments((t[redo + 1] - t[redo])[:, None], q[redo], q[redo + 1], qd[redo], qd[redo + 1])
+    if not (np.isfinite(q[k]).all() and np.isfinite(qd[k]).all() and np.isfinite(q[-1]).all()
+            and np.isfinite(qd[-1]).all() and np.isfinite(part).all()):
+        return HermiteTrajectory(t, q, qd)  # raises exactly as the constructor does
+    c = np.empty((m, 4, q.shape[1]))
+    c[:lo] = old._coeffs[:lo]
+    c[k + 1:m - 1] = new._coeffs[j:j + m - k - 2]
+    c[redo] = part
+    return _hermite_of_parts(t, q, qd, c)
 
 
 def _knot_times(traj: Trajectory, breaks: F64) -> F64:

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from needle_core.errors import TrajectoryError
 from needle_core.profiles import Limits
@@ -308,3 +310,50 @@ def test_check_limits_matches_dense_sampling_and_reports_in_joint_then_kind_orde
             at = traj.sample(v.t_s)
             assert (at.q if v.kind == "position" else at.qd)[j] == pytest.approx(v.value, rel=1e-9)
     assert check_limits(traj, limits=Limits((-1e6,) * 3, (1e6,) * 3, (1e6,) * 3, (1e6,) * 3), names=names) == []
+
+
+@settings(max_examples=200, deadline=None)
+@given(data=st.data())
+def test_splicing_two_hermite_trajectories_gives_the_rules_knots_and_segments_exactly(data: st.DataObject) -> None:
+    # The rule of splice's docstring, built with the constructor: old's knots before the splice,
+    # old's state at it, new's knots after it sampled from new.
+    def herm(t0: float, n: int) -> HermiteTrajectory:
+        gaps = data.draw(st.lists(st.floats(0.01, 1.0), min_size=n - 1, max_size=n - 1))
+        t = t0 + np.concatenate(([0.0], np.cumsum(gaps)))
+        vals = st.lists(st.tuples(st.floats(-3, 3), st.floats(-3, 3)), min_size=n, max_size=n)
+        return HermiteTrajectory(t, np.array(data.draw(vals)), np.array(data.draw(vals)))
+
+    old = herm(0.0, data.draw(st.integers(2, 8)))
+    new = herm(data.draw(st.floats(0.0, 2.0)), data.draw(st.integers(2, 8)))
+    ts = data.draw(st.floats(old.t0_s, old.tf_s))
+    if not new.tf_s > ts:
+        with pytest.raises(TrajectoryError, match="t_splice_s"):
+            splice(old, new, t_splice_s=ts)
+        return
+    before = old.knot_t_s[old.knot_t_s < ts]
+    after = new.knot_t_s[new.knot_t_s > ts]
+    so, sn = old.sample(np.concatenate((before, [ts]))), new.sample(after)
+    try:
+        with np.errstate(over="ignore", divide="ignore", invalid="ignore"):
+            want = HermiteTrajectory(np.concatenate((before, [ts], after)), np.vstack((so.q, sn.q)),
+                                     np.vstack((so.qd, sn.qd)))
+    except TrajectoryError as exc:  # a splice a hair from a knot: a segment too short for finite numbers
+        with pytest.raises(TrajectoryError) as got_exc, np.errstate(over="ignore", divide="ignore", invalid="ignore"):
+            splice(old, new, t_splice_s=ts)
+        assert str(got_exc.value) == str(exc)
+        return
+    got = splice(old, new, t_splice_s=ts)
+    for a, b in zip(got.segment_coefficients(), want.segment_coefficients()):
+        np.testing.assert_array_equal(a, b)
+    np.testing.assert_array_equal(got.knot_q, want.knot_q)
+    np.testing.assert_array_equal(got.knot_qd, want.knot_qd)
+
+
+def test_knots_from_keeps_the_segments_from_that_knot_on() -> None:
+    herm = HermiteTrajectory([0.0, 1.0, 2.5, 3.0], [[0.0], [1.0], [0.5], [2.0]], [[0.0], [1.0], [-1.0], [0.0]])
+    part = herm.knots_from(1)
+    want = HermiteTrajectory([1.0, 2.5, 3.0], [[1.0], [0.5], [2.0]], [[1.0], [-1.0], [0.0]])
+    for a, b in zip(part.segment_coefficients(), want.segment_coefficients()):
+        np.testing.assert_array_equal(a, b)
+    with pytest.raises(TrajectoryError, match="knots_from: k=3"):
+        herm.knots_from(3)

@@ -700,7 +700,7 @@ def without_past(traj: HermiteTrajectory, *, before_s: float) -> HermiteTrajecto
     k = int(np.searchsorted(traj.knot_t_s, before_s, side="right")) - 1
     if k <= 0 or k >= traj.knot_t_s.shape[0] - 1:
         return traj
-    return HermiteTrajectory(traj.knot_t_s[k:], traj.knot_q[k:], traj.knot_qd[k:])
+    return traj.knots_from(k)
 
 
 def validate_controller_config(cfg: ControllerConfig) -> None:
