@@ -30,6 +30,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import cached_property
 from typing import NamedTuple
 
 import numpy as np
@@ -121,9 +122,11 @@ class BarMechanism:
         """The crank's dead centres, ``(-pi/2, pi/2)``: beyond them the bars come back."""
         return (-0.5 * math.pi, 0.5 * math.pi)
 
-    @property
+    @cached_property
     def _ratios(self) -> NDArray[np.float64]:
-        return np.asarray(self.joint_ratios, dtype=np.float64)
+        r = np.array(self.joint_ratios, dtype=np.float64)
+        r.setflags(write=False)
+        return r
 
     def base_angle(self, motor_angle_rad: ArrayLike) -> NDArray[np.float64]:
         """First joint's angle ``G atan((r/a) sin(phi))`` (rad), same shape as the input."""
@@ -144,12 +147,17 @@ class BarMechanism:
         return float(self.calibration_gain * math.atan(self.crank_radius_m / self.moment_arm_m))
 
     def joint_angles(self, motor_angle_rad: float) -> NDArray[np.float64]:
-        """Joint angles (rad), shape (n_revolute,), at one motor angle (rad)."""
-        return self._ratios * float(self.base_angle(float(motor_angle_rad)))
+        """Joint angles (rad), shape (n_revolute,), at one motor angle (rad): ``base_angle`` in
+        float arithmetic (one angle needs no array)."""
+        k = self.crank_radius_m / self.moment_arm_m
+        return self._ratios * (self.calibration_gain * math.atan(k * math.sin(float(motor_angle_rad))))
 
     def joint_angles_derivative(self, motor_angle_rad: float) -> NDArray[np.float64]:
-        """d theta_j / d phi (1), shape (n_revolute,)."""
-        return self._ratios * float(self.base_angle_derivative(float(motor_angle_rad)))
+        """d theta_j / d phi (1), shape (n_revolute,): ``base_angle_derivative`` in float arithmetic."""
+        phi = float(motor_angle_rad)
+        k = self.crank_radius_m / self.moment_arm_m
+        ks = k * math.sin(phi)
+        return self._ratios * (self.calibration_gain * k * math.cos(phi) / (1.0 + ks * ks))
 
     def joint_angles_array(self, motor_angle_rad: ArrayLike) -> NDArray[np.float64]:
         """Joint angles for samples of shape (N,): shape (N, n_revolute) (rad)."""

@@ -229,7 +229,8 @@ def test_bad_target_is_an_input_error() -> None:
 
 def test_the_root_grid_is_the_same_evaluated_at_once_or_one_angle_at_a_time() -> None:
     # A mechanism with joint_angles_array has its whole grid evaluated in one numpy pass; one
-    # without it (only the protocol) one angle at a time. Same heights, same roots, same answer.
+    # without it (only the protocol) one angle at a time, in float arithmetic (math.atan, not
+    # numpy's). The same heights to rounding, the same roots, the same answer.
     from needle_core import ik_coupled
     from needle_core.mechanism import BarMechanism
     from needle_core.profiles import load_profile
@@ -249,10 +250,10 @@ def test_the_root_grid_is_the_same_evaluated_at_once_or_one_angle_at_a_time() ->
 
     grid = np.linspace(-0.5 * np.pi, 0.5 * np.pi, 401)
     lengths = prof.geometry.lengths_m
-    np.testing.assert_array_equal(ik_coupled._grid_heights(lengths, mech, grid),
-                                  ik_coupled._grid_heights(lengths, ProtocolOnly(), grid))
+    np.testing.assert_allclose(ik_coupled._grid_heights(lengths, mech, grid),
+                               ik_coupled._grid_heights(lengths, ProtocolOnly(), grid), rtol=1e-14, atol=1e-18)
     for target in ([0.23, 0.001], [0.21, -0.002], [0.25, 0.0]):
         a = ik_coupled.solve_ik_coupled(profile=prof, target_xy_m=target, mechanism=mech, seed=0.1)
         b = ik_coupled.solve_ik_coupled(profile=prof, target_xy_m=target, mechanism=ProtocolOnly(), seed=0.1)
-        np.testing.assert_array_equal(a.q, b.q)
+        np.testing.assert_allclose(a.q, b.q, rtol=0.0, atol=1e-14)
         assert a.residual_m < 1e-9

@@ -190,13 +190,18 @@ class CoupledActuation:
         lengths = self.profile.geometry.lengths_m
         m_lo, m_hi = self.mechanism.motor_angle_limits_rad
         phi = min(max(phi0, m_lo + 1e-6), m_hi - 1e-6)
-        links = lengths[1:]
+        links = lengths[1:].tolist()
+        y_goal = float(goal[1])
         for _ in range(30):
+            # The tip height and its slope in phi, link by link in float arithmetic (a few links).
             theta = self.mechanism.joint_angles(phi)
-            cum = np.cumsum(theta)
-            y = float(links @ np.sin(cum))
-            dy = float(links @ (np.cos(cum) * np.cumsum(self.mechanism.joint_angles_derivative(phi))))
-            err = y - float(goal[1])
+            y = dy = cum = dcum = 0.0
+            for length, th, dth in zip(links, theta.tolist(), self.mechanism.joint_angles_derivative(phi).tolist()):
+                cum += th
+                dcum += dth
+                y += length * math.sin(cum)
+                dy += length * math.cos(cum) * dcum
+            err = y - y_goal
             if abs(err) < 1e-13:
                 break
             if dy == 0.0 or not math.isfinite(dy):
