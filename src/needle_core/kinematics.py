@@ -13,6 +13,7 @@ base is at (x, 0) and the first revolute joint at (x + L_0, 0).
 
 from __future__ import annotations
 
+import math
 from typing import NamedTuple
 
 import numpy as np
@@ -88,6 +89,13 @@ def forward_kinematics(lengths_m: ArrayLike, q: ArrayLike) -> FkResult:
 
 def tip_position(lengths_m: NDArray[np.float64], q: NDArray[np.float64]) -> NDArray[np.float64]:
     """Tip (x, y) for one configuration or a batch ``q`` of shape (..., n + 1), unchecked."""
+    if q.ndim == 1:  # one configuration: the same sums in float arithmetic
+        x, y, phi_j = float(q[0]) + float(lengths_m[0]), 0.0, 0.0
+        for length, theta in zip(lengths_m[1:].tolist(), q[1:].tolist()):
+            phi_j += theta
+            x += length * math.cos(phi_j)
+            y += length * math.sin(phi_j)
+        return np.array([x, y])
     phi = np.cumsum(q[..., 1:], axis=-1)
     x = q[..., 0] + lengths_m[0] + np.sum(lengths_m[1:] * np.cos(phi), axis=-1)
     y = np.sum(lengths_m[1:] * np.sin(phi), axis=-1)

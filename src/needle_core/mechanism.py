@@ -203,9 +203,22 @@ class BarMechanism:
         See :meth:`motor_angle_array`. The driver rejects a residual above
         ``profile.mechanism.tolerance_rad``.
         """
-        th = np.asarray(joint_angles_rad, dtype=np.float64).reshape(1, -1)
-        phi, res = self.motor_angle_array(th)
-        return float(phi[0]), float(res[0])
+        th = np.asarray(joint_angles_rad, dtype=np.float64).reshape(-1)
+        if th.shape[0] != self.n_revolute:
+            raise MechanismError(f"joint_angles_rad: got shape {(1, th.shape[0])}, expected (N, {self.n_revolute})")
+        # motor_angle_array's arithmetic on one set, in floats (a few joints need no arrays).
+        angles, ratios = th.tolist(), self.joint_ratios
+        if not all(math.isfinite(a) for a in angles):
+            phi_a, res_a = self.motor_angle_array(th.reshape(1, -1))  # NaN propagates there
+            return float(phi_a[0]), float(res_a[0])
+        u = sum(r * a for r, a in zip(ratios, angles)) / sum(r * r for r in ratios)
+        umax = self.max_base_angle_rad
+        k = self.crank_radius_m / self.moment_arm_m
+        arg = min(max(math.tan(min(max(u, -umax), umax) / self.calibration_gain) / k, -1.0), 1.0)
+        phi = math.asin(arg)
+        base = self.calibration_gain * math.atan(k * math.sin(phi))
+        residual = max(abs(a - base * r) for r, a in zip(ratios, angles))
+        return phi, residual
 
     def motor_angle_derivative(self, motor_angle_rad: ArrayLike, joint_rates: ArrayLike) -> NDArray[np.float64]:
         """Motor rate (rad/s) from joint rates of shape (N, n) by the chain rule.

@@ -148,6 +148,10 @@ class CoupledActuation:
     def to_joints(self, a: F64, ad: F64) -> tuple[F64, F64]:
         a2 = np.atleast_2d(np.asarray(a, dtype=np.float64))
         ad2 = np.atleast_2d(np.asarray(ad, dtype=np.float64))
+        if a2.shape[0] == 1 and ad2.shape[0] == 1:  # one state: the mechanism's float path
+            phi, rate = float(a2[0, 1]), float(ad2[0, 1])
+            return (np.concatenate((a2[0, :1], self.mechanism.joint_angles(phi)))[None, :],
+                    np.concatenate((ad2[0, :1], self.mechanism.joint_angles_derivative(phi) * rate))[None, :])
         theta = self.mechanism.joint_angles_array(a2[:, 1])
         dtheta = self.mechanism.joint_angles_derivative_array(a2[:, 1]) * ad2[:, 1:2]
         return np.column_stack((a2[:, 0], theta)), np.column_stack((ad2[:, 0], dtheta))
