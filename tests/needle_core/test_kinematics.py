@@ -124,3 +124,12 @@ def test_check_q_rejects_wrong_length_and_nan_with_plain_numbers() -> None:
         check_q([0.0, float("nan"), 0.0, 0.0], 4)
     with pytest.raises(InputError, match="numbers"):
         check_q(["a", "b"], 2)
+
+
+def test_tip_position_of_one_configuration_is_the_batchs_row() -> None:
+    lengths = load_profile("prototype").geometry.lengths_m
+    rng = np.random.default_rng(7)
+    batch = np.column_stack((rng.uniform(0.0, 0.05, 50), rng.uniform(-0.6, 0.6, (50, lengths.size - 1))))
+    rows = tip_position(lengths, batch)
+    for q, want in zip(batch, rows):
+        np.testing.assert_allclose(tip_position(lengths, q), want, rtol=0.0, atol=1e-15)

@@ -174,3 +174,12 @@ def test_table_6_3_raw_pairs_do_not_reproduce_the_reported_vectors() -> None:
         ang = math.degrees(math.atan2(d[1], d[0])) % 360.0
         for cand in (ang, (ang + 180.0) % 360.0):
             assert abs(cand - math.degrees(reported.angle_rad)) > 20.0
+
+
+def test_a_non_finite_joint_angle_gives_a_non_finite_motor_angle_and_residual() -> None:
+    # One set of angles is fitted in float arithmetic; a NaN must not vanish in a max() there.
+    for bad in ([math.nan, 0.1], [0.1, math.nan], [math.inf, 0.0]):
+        phi, res = GEOM.motor_angle(bad)
+        assert not (math.isfinite(phi) and math.isfinite(res))
+    with pytest.raises(MechanismError, match="expected"):
+        GEOM.motor_angle([0.1, 0.2, 0.3])
