@@ -151,12 +151,16 @@ class PiecewiseCubic:
             return TrajSample(one.q[None, :], one.qd[None, :], one.qdd[None, :])
         b, c = self._breaks, self._coeffs
         tc = np.minimum(np.maximum(t1, self._t0_s), self._tf_s)
-        seg = np.searchsorted(b, tc, side="right") - 1
-        np.minimum(seg, b.shape[0] - 2, out=seg)
-        np.maximum(seg, 0, out=seg)
-        tau = (tc - b[seg])[:, None]
-        cs = c[seg]
-        a0, a1, a2, a3 = cs[:, 0, :], cs[:, 1, :], cs[:, 2, :], cs[:, 3, :]
+        if c.shape[0] == 1:  # one segment (a correction's blend): its row for every time
+            tau = (tc - b[0])[:, None]
+            a0, a1, a2, a3 = c[0]
+        else:
+            seg = np.searchsorted(b, tc, side="right") - 1
+            np.minimum(seg, b.shape[0] - 2, out=seg)
+            np.maximum(seg, 0, out=seg)
+            tau = (tc - b[seg])[:, None]
+            cs = c[seg]
+            a0, a1, a2, a3 = cs[:, 0, :], cs[:, 1, :], cs[:, 2, :], cs[:, 3, :]
         q = a0 + tau * (a1 + tau * (a2 + tau * a3))
         qd = a1 + tau * (2.0 * a2 + 3.0 * tau * a3)
         qdd = 2.0 * a2 + 6.0 * tau * a3

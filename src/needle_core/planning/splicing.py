@@ -47,12 +47,12 @@ def blend(old: Trajectory, *, t_splice_s: float, t_end_s: float, delta: F64, min
     end = max(t_end_s, old.tf_s)
     if 0.0 < end - t_end_s < min_gap_s:
         t_end_s = end  # finish the blend with old: no sliver of a segment after it
-    fixed = np.unique(np.array([t_splice_s, t_end_s, end], dtype=np.float64))
+    fixed = sorted({float(t_splice_s), float(t_end_s), float(end)})
     kept: list[float] = []
-    for x in b[(b > t_splice_s) & (b < end)]:
-        if float(np.min(np.abs(fixed - x))) >= min_gap_s and (not kept or x - kept[-1] >= min_gap_s):
-            kept.append(float(x))
-    knots = np.unique(np.concatenate((fixed, np.array(kept, dtype=np.float64))))
+    for x in b[(b > t_splice_s) & (b < end)].tolist():
+        if min(abs(f - x) for f in fixed) >= min_gap_s and (not kept or x - kept[-1] >= min_gap_s):
+            kept.append(x)
+    knots = np.array(sorted({*fixed, *kept}), dtype=np.float64)
     s = old.sample(knots)
     u = np.clip((knots - t_splice_s) / (t_end_s - t_splice_s), 0.0, 1.0)
     sig, dsig = _ease(u)
