@@ -23,7 +23,6 @@ a callback's exception leaves :meth:`spin`, as it leaves an executor's.
 from __future__ import annotations
 
 import threading
-from contextlib import ExitStack
 from typing import Any
 
 from rclpy.event_handler import EventHandler
@@ -84,15 +83,15 @@ class NodeSpinner:
     def spin_once(self, timeout_sec: float) -> int:
         """Wait up to ``timeout_sec`` (s); run the callback of every entity found ready; how many ran."""
         subs, timers, services, events = self._entities()
-        with ExitStack() as held:
-            # An entity destroyed since the last wait (by a callback, or another thread) is skipped.
+        held: list[Any] = []  # handles held through the wait (none destroyed under it), let go in reverse
+        try:
             subs, timers, services, events = ([e for e in group if _enter(held, e)]
                                               for group in (subs, timers, services, events))
-            held.enter_context(self._guard.handle)
-            held.enter_context(self._context.handle)
+            for handle in (self._guard.handle, self._context.handle):
+                handle.__enter__()
+                held.append(handle)
             sizes = (len(subs), len(timers), len(services), len(events))
             if self._wait_set is None or sizes != self._sizes:
-                # rcl puts a timer's guard condition (its ROS-time jumps) in a slot of its own.
                 self._wait_set = _rclpy.WaitSet(len(subs), 1, len(timers), 0, len(services), len(events),
                                                 self._context.handle)
                 self._sizes = sizes
@@ -112,6 +111,9 @@ class NodeSpinner:
             ready_timers = [tmr for k, tmr in enumerate(timers) if ws.is_ready("timer", k)]
             ready_services = [srv for k, srv in enumerate(services) if ws.is_ready("service", k)]
             ready_events = [(ev, ev.take_data()) for ev in events if ev.is_ready(ws)]
+        finally:
+            for handle in reversed(held):
+                handle.__exit__(None, None, None)
         ran = 0
         for ev, data in ready_events:
             if data:
@@ -158,11 +160,14 @@ class NodeSpinner:
         self._guard.destroy()
 
 
-def _enter(held: ExitStack, entity: Any) -> bool:
+def _enter(held: list[Any], entity: Any) -> bool:
+    """Hold ``entity``'s handle (an event handler is its own), as a ``with`` would; False if destroyed."""
+    handle = entity if isinstance(entity, EventHandler) else entity.handle
     try:
-        held.enter_context(entity if isinstance(entity, EventHandler) else entity.handle)
+        handle.__enter__()
     except InvalidHandle:
         return False
+    held.append(handle)
     return True
 
 
