@@ -3,7 +3,10 @@
 Re-exported by ``needle_core.trajectory``. Every trajectory there exposes
 ``segment_coefficients()``; on each cubic segment the position extrema are the
 roots of the velocity, the velocity extremum is its vertex and the acceleration
-(linear) peaks at the segment ends, so no sampling is needed.
+(linear) peaks at the segment ends, so no sampling is needed. A trajectory
+that Bernstein bounds of every segment already put inside every limit (the
+usual case: a closed-loop correction checks two each time) is passed without
+evaluating those candidates (``_clear``).
 """
 
 from __future__ import annotations
