@@ -43,6 +43,11 @@ closed loop
     lateness of the last GRID_WINDOW corrections lies behind that of the
     first GRID_WINDOW; ``periods_due`` = corrections + periods lost, and
     ``grid_rate_hz`` = the configured rate times the share of periods kept.
+    Where periods go: ``tip_pose_gap_max_ms``, the longest stretch between the
+    first and the last decision with no tip pose published (by the poses'
+    source stamps), and ``decision_gap_max_ms``, the longest between two
+    decisions (5 ms apart on the grid; a period is lost once the grid has
+    fallen two behind).
 closed loop, real-time
     The 200 Hz run again in a second bring-up on ``SCHED_FIFO``, as
     ``needle up --realtime-priority 50 --driver-realtime-priority 50`` starts
@@ -196,6 +201,14 @@ def _periods_lost(decisions_s: list[float], period_s: float, window: int = GRID_
     return max(0, round((min(late[-w:]) - min(late[:w])) / period_s))
 
 
+def _largest_gap(times_s: list[float], start_s: float, end_s: float) -> float:
+    """The longest stretch (s) of [start_s, end_s] with none of ``times_s`` in it: where a stage
+    of the loop fell silent (the tip poses a correction waits for; the corrections themselves)."""
+    inside = sorted(t for t in times_s if start_s <= t <= end_s)
+    edges = [start_s, *inside, end_s]
+    return max((b - a for a, b in zip(edges, edges[1:])), default=math.nan) if end_s > start_s else math.nan
+
+
 def _closed_loop(rig: Any) -> dict[str, Any]:
     import psutil
     from rig_harness import node_param, stamp_s
@@ -231,6 +244,11 @@ def _closed_loop(rig: Any) -> dict[str, Any]:
             decision.append(t_arr - t_dec)
     span = (trajs[-1][0] - trajs[0][0]) if len(trajs) > 1 else math.nan
     lost = _periods_lost(decided, replan_s)
+    # Over the corrections' decisions: the longest silence of the tip poses (by their source
+    # stamps) and of the decisions. A run that loses periods shows where (docs/reliability.md).
+    window = (decided[0], decided[-1]) if len(decided) > 1 else (math.nan, math.nan)
+    pose_gap = _largest_gap([p for _, _, p in pose_t], *window)
+    decision_gap = _largest_gap(decided, *window)
     due = len(trajs) + lost
     # What the driver did with them: each splice is answered on /needle/driver_events, with the
     # corrections it replaced unread counted in the answer (needle_driver.supersede).
@@ -253,6 +271,8 @@ def _closed_loop(rig: Any) -> dict[str, Any]:
         "driver_replaced_unread": replaced,
         "feedback_rate_hz": (len(fb) - 1) / fb_span if fb_span and fb_span > 0 else math.nan,
         "tip_pose_rate_hz": len(poses) / wall,
+        "tip_pose_gap_max_ms": 1000 * pose_gap,
+        "decision_gap_max_ms": 1000 * decision_gap,
         "e2e_p50_ms": 1000 * _pct(e2e, 50),
         "e2e_p99_ms": 1000 * _pct(e2e, 99),
         "e2e_from_stamp_p50_ms": 1000 * _pct(e2e_stamp, 50),
@@ -366,7 +386,9 @@ def _reach(loop: dict[str, Any]) -> tuple[bool, str]:
                    f"{loop['correction_rate_hz']:.1f} Hz over the arrivals' span): the four nodes "
                    f"use {cpu:.2f} of the 2 cores and this observer {obs:.2f}; what one correction costs the "
                    f"planner and the driver is in the planner.correction and splice rows (bench_planner, "
-                   f"bench_splice)")
+                   f"bench_splice); the longest silence of the tip poses was "
+                   f"{loop.get('tip_pose_gap_max_ms', math.nan):.1f} ms, of the corrections "
+                   f"{loop.get('decision_gap_max_ms', math.nan):.1f} ms")
     if not loop["e2e_p99_ms"] < 10.0:
         cpu = sum(loop["cpu_share"].values()) + loop["observer_cpu_share"]
         why.append(f"e2e p99 {loop['e2e_p99_ms']:.2f} ms >= 10 ms (the five processes use {cpu:.2f} of the 2 "
@@ -453,7 +475,8 @@ def run() -> dict[str, Any]:
         judged = [_reach(r) for r in rt_runs]
         figures["closed_loop_200hz_rt_runs"] = {
             f"run{i}": {k: r[k] for k in ("grid_rate_hz", "periods_lost", "periods_due", "e2e_p50_ms",
-                                          "e2e_p99_ms", "tip_pose_rate_hz", "failed") if k in r} | {"reach_met": ok}
+                                          "e2e_p99_ms", "tip_pose_rate_hz", "tip_pose_gap_max_ms",
+                                          "decision_gap_max_ms", "failed") if k in r} | {"reach_met": ok}
             for i, (r, (ok, _)) in enumerate(zip(rt_runs, judged), start=1)}
         met = all(ok for ok, _ in judged)
         why = "; ".join(f"run {i}: {w}" for i, (ok, w) in enumerate(judged, start=1) if not ok)

@@ -53,3 +53,13 @@ def test_a_correction_late_by_less_than_two_periods_and_made_up_is_not_a_period_
     t[400] += 0.007  # decided 7 ms late; the next two poses catch the grid up
     t[401] = max(t[401], t[400])
     assert bench_graph._periods_lost(t, P) == 0
+
+
+def test_the_largest_gap_counts_the_window_edges_and_ignores_times_outside() -> None:
+    # Poses every 4 ms from 10.000 s, one missing at 10.020 (a 8 ms silence), one outside the window.
+    poses = [10.0 + 0.004 * k for k in range(11) if k != 5] + [9.0]
+    assert abs(bench_graph._largest_gap(poses, 10.0, 10.040) - 0.008) < 1e-12
+    # A silence at the window's end counts up to the end; no times at all: the whole window.
+    assert abs(bench_graph._largest_gap([10.0, 10.004], 10.0, 10.020) - 0.016) < 1e-12
+    assert abs(bench_graph._largest_gap([], 10.0, 10.5) - 0.5) < 1e-12
+    assert bench_graph._largest_gap([10.0], 10.0, 10.0) != bench_graph._largest_gap([10.0], 10.0, 10.0)  # NaN
