@@ -146,11 +146,13 @@ class BarMechanism:
         """First joint's angle at the dead centre (rad)."""
         return float(self.calibration_gain * math.atan(self.crank_radius_m / self.moment_arm_m))
 
+    def _one_base_angle(self, phi: float) -> float:
+        """``base_angle`` of one motor angle, in float arithmetic (one angle needs no array)."""
+        return self.calibration_gain * math.atan(self.crank_radius_m / self.moment_arm_m * math.sin(phi))
+
     def joint_angles(self, motor_angle_rad: float) -> NDArray[np.float64]:
-        """Joint angles (rad), shape (n_revolute,), at one motor angle (rad): ``base_angle`` in
-        float arithmetic (one angle needs no array)."""
-        k = self.crank_radius_m / self.moment_arm_m
-        return self._ratios * (self.calibration_gain * math.atan(k * math.sin(float(motor_angle_rad))))
+        """Joint angles (rad), shape (n_revolute,), at one motor angle (rad)."""
+        return self._ratios * self._one_base_angle(float(motor_angle_rad))
 
     def joint_angles_derivative(self, motor_angle_rad: float) -> NDArray[np.float64]:
         """d theta_j / d phi (1), shape (n_revolute,): ``base_angle_derivative`` in float arithmetic."""
@@ -216,7 +218,7 @@ class BarMechanism:
         k = self.crank_radius_m / self.moment_arm_m
         arg = min(max(math.tan(min(max(u, -umax), umax) / self.calibration_gain) / k, -1.0), 1.0)
         phi = math.asin(arg)
-        base = self.calibration_gain * math.atan(k * math.sin(phi))
+        base = self._one_base_angle(phi)
         residual = max(abs(a - base * r) for r, a in zip(ratios, angles))
         return phi, residual
 

@@ -434,8 +434,8 @@ def _splice_hermite(old: HermiteTrajectory, new: HermiteTrajectory, ts: float) -
     lo = max(k - 1, 0)  # the first segment computed: the one ending at ts (none when ts is old's start)
     redo = np.array(sorted({*range(lo, k + 1), m - 1}))
     part = _hermite_segments((t[redo + 1] - t[redo])[:, None], q[redo], q[redo + 1], qd[redo], qd[redo + 1])
-    if not (np.isfinite(q[k]).all() and np.isfinite(qd[k]).all() and np.isfinite(q[-1]).all()
-            and np.isfinite(qd[-1]).all() and np.isfinite(part).all()):
+    # The new knots (at ts and the end) enter the computed segments, so a non-finite one shows there.
+    if not np.isfinite(part).all():
         return HermiteTrajectory(t, q, qd)  # raises exactly as the constructor does
     c = np.empty((m, 4, q.shape[1]))
     c[:lo] = old._coeffs[:lo]
