@@ -91,9 +91,11 @@ from typing import Any
 
 HERE = Path(__file__).resolve().parent
 ROOT = HERE.parent
-for p in (ROOT / "tests", ROOT / "tests" / "faults", ROOT / "src"):
+for p in (HERE, ROOT / "tests", ROOT / "tests" / "faults", ROOT / "src"):
     if str(p) not in sys.path:
         sys.path.insert(0, str(p))
+
+from wake_probe import WakeProbe, longest_stall_in  # noqa: E402  (from bench/, put on the path above)
 
 N_FLOOR = 1000
 TARGET = (0.235, 0.002)
@@ -209,7 +211,38 @@ def _largest_gap(times_s: list[float], start_s: float, end_s: float) -> float:
     return max((b - a for a, b in zip(edges, edges[1:])), default=math.nan) if end_s > start_s else math.nan
 
 
-def _closed_loop(rig: Any) -> dict[str, Any]:
+def _silences(times_s: list[float], start_s: float, end_s: float, over_s: float) -> list[tuple[float, float]]:
+    """Every stretch (start, end) of [start_s, end_s] longer than ``over_s`` with none of
+    ``times_s`` in it, in order (the window's edges count as bounds, as in ``_largest_gap``)."""
+    if not end_s > start_s:
+        return []
+    inside = sorted(t for t in times_s if start_s <= t <= end_s)
+    edges = [start_s, *inside, end_s]
+    return [(a, b) for a, b in zip(edges, edges[1:]) if b - a > over_s]
+
+
+def _machine_figures(probe: dict[str, Any], silences: list[tuple[float, float]], origin_s: float) -> dict[str, Any]:
+    """What the wake-up probe saw beside the loop, and each silence of the tip poses with the
+    longest stall of the machine's own (the probe woken that late) that overlaps it."""
+    if "skipped" in probe:
+        return {"machine_probe": probe}
+    return {
+        "machine_probe": {
+            "period_ms": probe["period_ms"],
+            "priority": probe["priority"],
+            "wake_late_max_ms": probe["late_max_ms"],
+            "wake_late_p99_ms": max((c["late_p99_ms"] for c in probe["per_cpu"]), default=math.nan),
+            "stalls_over_5ms": sum(1 for _, d in probe["stalls"] if d >= 5.0),
+        },
+        # [s after the first decision, silence ms, the machine's longest stall in it ms]
+        "tip_pose_silences": [[round(a - origin_s, 3), round(1000 * (b - a), 1),
+                               round(longest_stall_in(probe["stalls"], a, b), 1)] for a, b in silences],
+    }
+
+
+def _closed_loop(rig: Any, *, probe: bool = False) -> dict[str, Any]:
+    """One closed-loop insertion and its figures; ``probe``: with the machine's wake-up probe
+    (wake_probe.WakeProbe) beside it, and each silence of the tip poses set against it."""
     import psutil
     from rig_harness import node_param, stamp_s
 
@@ -220,10 +253,11 @@ def _closed_loop(rig: Any) -> dict[str, Any]:
     cpu0 = {n: p.cpu_times() for n, p in procs.items()}
     me = psutil.Process()
     me0 = sum(me.cpu_times()[:2])
-    t0 = time.time()
-    run = rig.insert(TARGET, duration_s=4.0, closed_loop=True)
-    res = run.wait(timeout_s=30.0)
-    wall = time.time() - t0
+    with WakeProbe() if probe else contextlib.nullcontext() as machine:
+        t0 = time.time()
+        run = rig.insert(TARGET, duration_s=4.0, closed_loop=True)
+        res = run.wait(timeout_s=30.0)
+        wall = time.time() - t0
     cpu = {n: (sum(p.cpu_times()[:2]) - sum(cpu0[n][:2])) / wall for n, p in procs.items()}
     observer = (sum(me.cpu_times()[:2]) - me0) / wall
     rss = rig.rss()
@@ -250,6 +284,9 @@ def _closed_loop(rig: Any) -> dict[str, Any]:
     pose_gap = _largest_gap([p for _, _, p in pose_t], *window)
     decision_gap = _largest_gap(decided, *window)
     due = len(trajs) + lost
+    # Each silence of over two periods (a period lost, unless made up) against the machine's stalls.
+    beside = _machine_figures(machine.result, _silences([p for _, _, p in pose_t], *window, over_s=2 * replan_s),
+                              window[0]) if machine is not None else {}
     # What the driver did with them: each splice is answered on /needle/driver_events, with the
     # corrections it replaced unread counted in the answer (needle_driver.supersede).
     spliced = [m.data for _, m in rig.taps["/needle/driver_events"].since(t0)
@@ -283,6 +320,7 @@ def _closed_loop(rig: Any) -> dict[str, Any]:
         "observer_cpu_share": round(observer, 3),  # this process: taps, action client, the launcher's client
         "rss_mb": {n: round(v, 1) for n, v in rss.items()},
         "insertion_wall_s": wall,
+        **beside,
     }
 
 
@@ -371,6 +409,19 @@ def _loop_rig(graph: Any, log_dir: Path, *, replan_period_s: float, realtime_pri
                             "/needle/motor_states_executed"))
 
 
+def _stalls_said(loop: dict[str, Any]) -> str:
+    """The silences of the tip poses over two periods, each with the machine's own longest
+    stall in it (a real-time run's probe), as a clause of the reach's reason; "" without a probe."""
+    silences = loop.get("tip_pose_silences")
+    probe = loop.get("machine_probe", {})
+    if silences is None:
+        return f" (the machine's wake-up probe: {probe['skipped']})" if "skipped" in probe else ""
+    said = ", ".join(f"{ms:.1f} ms at {at:.2f} s (the probe {stall:.1f} ms late in it)" for at, ms, stall in silences)
+    return (f"; silences of the tip poses over two periods: {said or 'none'}; the machine's own wake-up "
+            f"probe (SCHED_FIFO {probe.get('priority')}, every {probe.get('period_ms')} ms on each CPU) woke "
+            f"{probe.get('wake_late_max_ms', math.nan):.1f} ms late at most")
+
+
 def _reach(loop: dict[str, Any]) -> tuple[bool, str]:
     """Whether one 200 Hz run meets the reach (200 Hz sustained: every period of the grid kept;
     e2e p99 < 10 ms), and if not why."""
@@ -388,7 +439,7 @@ def _reach(loop: dict[str, Any]) -> tuple[bool, str]:
                    f"planner and the driver is in the planner.correction and splice rows (bench_planner, "
                    f"bench_splice); the longest silence of the tip poses was "
                    f"{loop.get('tip_pose_gap_max_ms', math.nan):.1f} ms, of the corrections "
-                   f"{loop.get('decision_gap_max_ms', math.nan):.1f} ms")
+                   f"{loop.get('decision_gap_max_ms', math.nan):.1f} ms{_stalls_said(loop)}")
     if not loop["e2e_p99_ms"] < 10.0:
         cpu = sum(loop["cpu_share"].values()) + loop["observer_cpu_share"]
         why.append(f"e2e p99 {loop['e2e_p99_ms']:.2f} ms >= 10 ms (the five processes use {cpu:.2f} of the 2 "
@@ -412,7 +463,7 @@ def _closed_loop_realtime(graph: Any, tmp: str, run: int = 1) -> dict[str, Any]:
                         realtime_priority=REALTIME_PRIORITY, correction_deadband_m=0.0)
         try:
             rig.start()
-            res = _closed_loop(rig)
+            res = _closed_loop(rig, probe=True)
         finally:
             rig.close()
     finally:
@@ -476,7 +527,9 @@ def run() -> dict[str, Any]:
         figures["closed_loop_200hz_rt_runs"] = {
             f"run{i}": {k: r[k] for k in ("grid_rate_hz", "periods_lost", "periods_due", "e2e_p50_ms",
                                           "e2e_p99_ms", "tip_pose_rate_hz", "tip_pose_gap_max_ms",
-                                          "decision_gap_max_ms", "failed") if k in r} | {"reach_met": ok}
+                                          "decision_gap_max_ms", "tip_pose_silences", "failed") if k in r}
+                      | {"machine_wake_late_max_ms": r.get("machine_probe", {}).get("wake_late_max_ms", math.nan),
+                         "reach_met": ok}
             for i, (r, (ok, _)) in enumerate(zip(rt_runs, judged), start=1)}
         met = all(ok for ok, _ in judged)
         why = "; ".join(f"run {i}: {w}" for i, (ok, w) in enumerate(judged, start=1) if not ok)

@@ -63,3 +63,27 @@ def test_the_largest_gap_counts_the_window_edges_and_ignores_times_outside() -> 
     assert abs(bench_graph._largest_gap([10.0, 10.004], 10.0, 10.020) - 0.016) < 1e-12
     assert abs(bench_graph._largest_gap([], 10.0, 10.5) - 0.5) < 1e-12
     assert bench_graph._largest_gap([10.0], 10.0, 10.0) != bench_graph._largest_gap([10.0], 10.0, 10.0)  # NaN
+
+
+def test_every_silence_over_the_threshold_is_listed_in_order_with_the_windows_edges() -> None:
+    # Poses every 4 ms from 10.000 s; three missing after 10.020 (a 16 ms silence), and the
+    # last 12 ms of the window without any.
+    poses = [10.0 + 0.004 * k for k in range(16) if k not in (6, 7, 8)]
+    got = bench_graph._silences(poses, 10.0, 10.072, over_s=0.010)
+    assert [(round(a, 6), round(b, 6)) for a, b in got] == [(10.020, 10.036), (10.060, 10.072)]
+    assert bench_graph._silences(poses, 10.0, 10.072, over_s=0.020) == []
+    assert bench_graph._silences(poses, 10.0, 10.0, over_s=0.0) == []
+
+
+def test_each_silence_is_set_against_the_longest_machine_stall_that_overlaps_it() -> None:
+    # The probe: a deadline at 10.030 missed by 25 ms covers [10.030, 10.055]; one at 10.200 by 3 ms.
+    probe = {"period_ms": 4.0, "priority": 90, "late_max_ms": 25.0, "stalls": [(10.030, 25.0), (10.200, 3.0)],
+             "per_cpu": [{"late_p99_ms": 0.4}, {"late_p99_ms": 0.6}]}
+    silences = [(10.020, 10.036), (10.050, 10.070), (10.100, 10.115), (10.195, 10.205)]
+    got = bench_graph._machine_figures(probe, silences, origin_s=10.0)
+    assert got["tip_pose_silences"] == [[0.02, 16.0, 25.0], [0.05, 20.0, 25.0], [0.1, 15.0, 0.0], [0.195, 10.0, 3.0]]
+    assert got["machine_probe"] == {"period_ms": 4.0, "priority": 90, "wake_late_max_ms": 25.0,
+                                    "wake_late_p99_ms": 0.6, "stalls_over_5ms": 1}
+    # A probe the machine refused is reported as it is, with no silences set against it.
+    assert bench_graph._machine_figures({"skipped": "cpu0: PermissionError"}, silences, 10.0) == {
+        "machine_probe": {"skipped": "cpu0: PermissionError"}}
