@@ -23,6 +23,11 @@ is sent (the measurements: docs/reliability.md, "The priorities that made the
 reach hold"). A process allowed the node's priority but not the middleware's
 (``ulimit -r`` between the two) keeps its middleware's threads at the node's.
 
+A CPU that is idle when a real-time thread is woken for it must first leave its idle state:
+on a virtual machine an idle virtual CPU halts, and the host may run it again only
+milliseconds later. A node at a real-time priority therefore also asks the kernel to keep
+idle CPUs polling (:mod:`needle_core.cpu_latency`, PM QoS) for as long as it runs.
+
 A ``SCHED_FIFO`` thread runs until it blocks, ahead of every normal one;
 Linux keeps 5 % of each second for the others (``kernel.sched_rt_runtime_us``),
 so a node stuck in a loop slows the machine but does not lock it.
@@ -33,6 +38,8 @@ from __future__ import annotations
 import os
 from pathlib import Path
 from typing import Any, Callable, NamedTuple, Protocol
+
+from needle_core.cpu_latency import request_cpu_latency
 
 __all__ = [
     "MIDDLEWARE_PRIORITY_OFFSET",
@@ -63,7 +70,8 @@ PARAMETER_NAME = "realtime_priority"
 PARAMETER_TEXT = (f"SCHED_FIFO priority of every thread of this node's process (its middleware's "
                   f"{MIDDLEWARE_PRIORITY_OFFSET} above), applied once at start (0: the scheduling it was "
                   f"started with; 1..{PRIORITY_MAX}); needs root, CAP_SYS_NICE or ulimit -r, else a warning "
-                  f"and normal scheduling")
+                  f"and normal scheduling; above 0 the node also holds a CPU wake-up latency of 0 us "
+                  f"(/dev/cpu_dma_latency: idle CPUs poll) while it runs")
 """Every node's parameter (read-only: a start-up choice, as a controller manager's thread priority)."""
 
 _TASKS = Path("/proc/self/task")
@@ -198,9 +206,13 @@ class _Logger(Protocol):
 
 def apply_at_start(priority: int, logger: _Logger) -> SchedulingResult | None:
     """A node's ``realtime_priority`` at start: 0 leaves the scheduling alone (None); else it is
-    applied to every thread and the outcome logged (a refusal as a warning: the node runs on)."""
+    applied to every thread, the CPUs' wake-up latency is requested for as long as the process
+    runs (:func:`needle_core.cpu_latency.request_cpu_latency`), and both outcomes are logged (a
+    refusal as a warning: the node runs on)."""
     if priority == 0:
         return None
     result = set_process_scheduling(priority)
     (logger.info if result.applied else logger.warning)(result.message)
+    latency = request_cpu_latency()
+    (logger.info if latency.applied else logger.warning)(latency.message)
     return result

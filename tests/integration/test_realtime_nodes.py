@@ -1,5 +1,5 @@
-"""Every node's realtime_priority: all of its threads on SCHED_FIFO, a refusal that leaves it running,
-a bad value that stops it with one line (needle_core.realtime)."""
+"""Every node's realtime_priority: all of its threads on SCHED_FIFO, the CPU wake-up latency request
+held, a refusal that leaves it running, a bad value that stops it with one line (needle_core.realtime)."""
 
 from __future__ import annotations
 
@@ -12,6 +12,7 @@ from pathlib import Path
 import pytest
 from sensor_msgs.msg import JointState
 
+from needle_core.cpu_latency import CPU_LATENCY_DEVICE
 from needle_core.realtime import is_middleware_thread, thread_policies
 from rosutil import VENV, NodeProcess, RosGraph, _param_args, ros_env, wait_for
 
@@ -46,6 +47,24 @@ def test_each_node_puts_every_thread_of_its_process_on_sched_fifo(ros_graph: Ros
         else:
             assert set(pol.values()) == {(os.SCHED_OTHER, 0)}, (p.name, pol, p.output())
         assert p.alive(), p.output()
+
+
+def test_each_real_time_node_holds_the_cpu_wake_up_latency_request_while_it_runs(ros_graph: RosGraph) -> None:
+    """realtime_priority above 0: each node has /dev/cpu_dma_latency open (its PM QoS request,
+    needle_core.cpu_latency) and says so; where the device may not be written, it warns and runs."""
+    procs = [ros_graph.spawn(pkg, exe, params={"realtime_priority": 15}) for pkg, exe in NODES]
+    writable = os.access(CPU_LATENCY_DEVICE, os.W_OK)
+    said = "CPU wake-up latency 0 us requested" if writable else "CPU wake-up latency 0 us not requested"
+    for p in procs:
+        wait_for(lambda: said in p.output(), timeout_s=30.0, what=f"{p.name} to report its wake-up latency")
+        assert _holds(p.pid, CPU_LATENCY_DEVICE) == writable, (p.name, p.output())
+        assert p.alive(), p.output()
+
+
+def _holds(pid: int, path: Path) -> bool:
+    """Whether process ``pid`` has ``path`` open (its /proc/<pid>/fd links)."""
+    fds = Path(f"/proc/{pid}/fd")
+    return any(os.readlink(f) == str(path) for f in fds.iterdir() if f.is_symlink())
 
 
 @pytest.mark.skipif(shutil.which("setpriv") is None or not _fifo_permitted(),
