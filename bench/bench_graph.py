@@ -59,7 +59,17 @@ closed loop, real-time
     in a bring-up of its own (``closed_loop_200hz_rt_runs``: every run's rate,
     periods lost and e2e, the first included), since on a shared 2-core machine
     one run can meet the reach and the next miss it; skipped, with the reason,
-    where the machine refuses ``SCHED_FIFO``.
+    where the machine refuses ``SCHED_FIFO``. The machine as a real-time
+    controller runs: every real-time node holds its CPU wake-up latency request
+    (``needle_core.cpu_latency``), and RT throttling is off for the run
+    (``kernel.sched_rt_runtime_us`` -1, the machine's value restored after;
+    ``rt_runtime_us`` says what was done, and where it may not be written the
+    run keeps the machine's value): with it on, the kernel gave normal threads
+    their 50 ms of each second in one piece, and the loop stood still for 30-110
+    ms (docs/reliability.md, "RT throttling"). Beside each run, the machine's
+    own wake-up probe (bench/wake_probe.py): ``machine_probe``, and each silence
+    of the tip poses over two periods with the probe's longest stall in it
+    (``tip_pose_silences``).
 real-time factor
     The graph on ``use_sim_time`` driven by tests/faults/peers/sim_clock.py:
     one open-loop insertion at clock speed 1 and one at speed 2 (sim s per
@@ -417,9 +427,11 @@ def _stalls_said(loop: dict[str, Any]) -> str:
     if silences is None:
         return f" (the machine's wake-up probe: {probe['skipped']})" if "skipped" in probe else ""
     said = ", ".join(f"{ms:.1f} ms at {at:.2f} s (the probe {stall:.1f} ms late in it)" for at, ms, stall in silences)
+    rt = loop.get("rt_runtime_us", {})
+    throttling = f"; kernel.sched_rt_runtime_us {rt.get('during_run')} during the run ({rt.get('note')})" if rt else ""
     return (f"; silences of the tip poses over two periods: {said or 'none'}; the machine's own wake-up "
             f"probe (SCHED_FIFO {probe.get('priority')}, every {probe.get('period_ms')} ms on each CPU) woke "
-            f"{probe.get('wake_late_max_ms', math.nan):.1f} ms late at most")
+            f"{probe.get('wake_late_max_ms', math.nan):.1f} ms late at most{throttling}")
 
 
 def _reach(loop: dict[str, Any]) -> tuple[bool, str]:
@@ -447,6 +459,27 @@ def _reach(loop: dict[str, Any]) -> tuple[bool, str]:
     return not why, "; ".join(why)
 
 
+@contextlib.contextmanager
+def _rt_throttling_off(path: Path = Path("/proc/sys/kernel/sched_rt_runtime_us")) -> Any:
+    """RT throttling off for the block (``kernel.sched_rt_runtime_us`` -1, as a machine dedicated
+    to a real-time loop runs), the machine's value restored after; yields what was done. Where
+    the setting may not be written, the block runs with the machine's value and says so."""
+    try:
+        before = path.read_text().strip()
+    except OSError as exc:
+        yield {"machine": None, "during_run": None, "note": f"unreadable: {exc}"}
+        return
+    try:
+        path.write_text("-1")
+    except OSError as exc:
+        yield {"machine": int(before), "during_run": int(before), "note": f"left as it is ({exc.strerror or exc})"}
+        return
+    try:
+        yield {"machine": int(before), "during_run": -1, "note": f"off for the run, {before} restored after"}
+    finally:
+        path.write_text(before)
+
+
 def _closed_loop_realtime(graph: Any, tmp: str, run: int = 1) -> dict[str, Any]:
     """The 200 Hz loop again, in a graph brought up on SCHED_FIFO (``realtime_priority``
     REALTIME_PRIORITY, as a controller manager runs its loop; the driver at it too, the loop's
@@ -461,13 +494,15 @@ def _closed_loop_realtime(graph: Any, tmp: str, run: int = 1) -> dict[str, Any]:
     try:
         rig = _loop_rig(graph, Path(tmp) / f"loop_rt{run}_logs", replan_period_s=0.005,
                         realtime_priority=REALTIME_PRIORITY, correction_deadband_m=0.0)
-        try:
-            rig.start()
-            res = _closed_loop(rig, probe=True)
-        finally:
-            rig.close()
+        with _rt_throttling_off() as throttling:
+            try:
+                rig.start()
+                res = _closed_loop(rig, probe=True)
+            finally:
+                rig.close()
     finally:
         set_process_scheduling(0)
+    res["rt_runtime_us"] = throttling
     priorities = {s.name: int(s.params.get("realtime_priority", 0)) for s in rig.specs} | {"observer": REALTIME_PRIORITY}
     return {"realtime_priority": REALTIME_PRIORITY, "priorities": priorities,
             "middleware_priority_offset": MIDDLEWARE_PRIORITY_OFFSET, **res}
@@ -529,6 +564,7 @@ def run() -> dict[str, Any]:
                                           "e2e_p99_ms", "tip_pose_rate_hz", "tip_pose_gap_max_ms",
                                           "decision_gap_max_ms", "tip_pose_silences", "failed") if k in r}
                       | {"machine_wake_late_max_ms": r.get("machine_probe", {}).get("wake_late_max_ms", math.nan),
+                         "rt_runtime_us_during_run": r.get("rt_runtime_us", {}).get("during_run"),
                          "reach_met": ok}
             for i, (r, (ok, _)) in enumerate(zip(rt_runs, judged), start=1)}
         met = all(ok for ok, _ in judged)

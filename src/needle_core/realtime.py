@@ -30,7 +30,11 @@ idle CPUs polling (:mod:`needle_core.cpu_latency`, PM QoS) for as long as it run
 
 A ``SCHED_FIFO`` thread runs until it blocks, ahead of every normal one;
 Linux keeps 5 % of each second for the others (``kernel.sched_rt_runtime_us``),
-so a node stuck in a loop slows the machine but does not lock it.
+so a node stuck in a loop slows the machine but does not lock it. The price: when a normal
+thread has waited, the kernel gives it that share in one piece, tens of milliseconds in which
+no real-time thread runs (measured: docs/reliability.md, "RT throttling"). A node at a
+real-time priority warns of it at start (:func:`throttling_warning`); a machine dedicated to
+the rig turns it off (``sysctl kernel.sched_rt_runtime_us=-1``).
 """
 
 from __future__ import annotations
@@ -47,13 +51,17 @@ __all__ = [
     "PRIORITY_MAX",
     "PARAMETER_NAME",
     "PARAMETER_TEXT",
+    "RT_PERIOD_FILE",
+    "RT_RUNTIME_FILE",
     "SchedulingResult",
     "apply_at_start",
     "is_middleware_thread",
     "middleware_priority",
     "priority_problem",
+    "rt_runtime_us",
     "set_process_scheduling",
     "thread_policies",
+    "throttling_warning",
 ]
 
 PRIORITY_MAX = 99
@@ -75,6 +83,34 @@ PARAMETER_TEXT = (f"SCHED_FIFO priority of every thread of this node's process (
 """Every node's parameter (read-only: a start-up choice, as a controller manager's thread priority)."""
 
 _TASKS = Path("/proc/self/task")
+
+RT_RUNTIME_FILE = Path("/proc/sys/kernel/sched_rt_runtime_us")
+"""Linux's limit on real-time threads: microseconds of each ``sched_rt_period_us`` (1 s) they may
+run on a CPU before normal threads get the rest of it (950000 by default; -1: no limit)."""
+
+RT_PERIOD_FILE = Path("/proc/sys/kernel/sched_rt_period_us")
+"""The period that limit is counted over (1000000 by default)."""
+
+
+def rt_runtime_us(*, path: Path = RT_RUNTIME_FILE) -> int | None:
+    """``kernel.sched_rt_runtime_us`` (-1: real-time threads are never throttled), None if unreadable
+    (``path``: that file; :data:`RT_PERIOD_FILE` reads the period)."""
+    try:
+        return int(path.read_text().strip())
+    except (OSError, ValueError):
+        return None
+
+
+def throttling_warning(runtime_us: int | None, period_us: int = 1_000_000) -> str:
+    """'' if real-time threads run unthrottled (or the setting is unknown), else what the
+    setting costs a real-time loop and how a real-time machine sets it (``period_us``:
+    ``kernel.sched_rt_period_us``)."""
+    if runtime_us is None or runtime_us < 0:
+        return ""
+    return (f"kernel.sched_rt_runtime_us is {runtime_us}: the kernel keeps {(period_us - runtime_us) / 1000:g} ms "
+            f"of each {period_us / 1e6:g} s for normal threads and can take it from SCHED_FIFO ones in one piece (tens of ms "
+            f"without a wake-up; docs/reliability.md, \"RT throttling\"); a machine dedicated to the rig sets "
+            f"`sysctl kernel.sched_rt_runtime_us=-1`")
 
 
 class SchedulingResult(NamedTuple):
@@ -215,4 +251,7 @@ def apply_at_start(priority: int, logger: _Logger) -> SchedulingResult | None:
     (logger.info if result.applied else logger.warning)(result.message)
     latency = request_cpu_latency()
     (logger.info if latency.applied else logger.warning)(latency.message)
+    throttled = throttling_warning(rt_runtime_us(), rt_runtime_us(path=RT_PERIOD_FILE) or 1_000_000)
+    if throttled and result.applied:
+        logger.warning(throttled)
     return result

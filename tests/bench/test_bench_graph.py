@@ -87,3 +87,23 @@ def test_each_silence_is_set_against_the_longest_machine_stall_that_overlaps_it(
     # A probe the machine refused is reported as it is, with no silences set against it.
     assert bench_graph._machine_figures({"skipped": "cpu0: PermissionError"}, silences, 10.0) == {
         "machine_probe": {"skipped": "cpu0: PermissionError"}}
+
+
+def test_rt_throttling_is_off_for_the_block_and_the_machines_value_restored_after(tmp_path: Path) -> None:
+    setting = tmp_path / "sched_rt_runtime_us"
+    setting.write_text("950000\n")
+    with bench_graph._rt_throttling_off(setting) as done:
+        assert setting.read_text() == "-1"
+        assert done == {"machine": 950000, "during_run": -1, "note": "off for the run, 950000 restored after"}
+    assert setting.read_text() == "950000"
+    # restored when the block fails too
+    try:
+        with bench_graph._rt_throttling_off(setting):
+            raise RuntimeError("the run failed")
+    except RuntimeError:
+        pass
+    assert setting.read_text() == "950000"
+    # a setting that cannot be read is reported, and nothing is written
+    with bench_graph._rt_throttling_off(tmp_path / "missing") as done:
+        assert done["machine"] is None and done["note"].startswith("unreadable")
+    assert not (tmp_path / "missing").exists()

@@ -13,7 +13,7 @@ import pytest
 from sensor_msgs.msg import JointState
 
 from needle_core.cpu_latency import CPU_LATENCY_DEVICE
-from needle_core.realtime import is_middleware_thread, thread_policies
+from needle_core.realtime import is_middleware_thread, rt_runtime_us, thread_policies
 from rosutil import VENV, NodeProcess, RosGraph, _param_args, ros_env, wait_for
 
 NODES = (("needle_sim", "hardware_sim"), ("needle_sim", "tissue_sim"), ("needle_planner", "planner"),
@@ -51,13 +51,22 @@ def test_each_node_puts_every_thread_of_its_process_on_sched_fifo(ros_graph: Ros
 
 def test_each_real_time_node_holds_the_cpu_wake_up_latency_request_while_it_runs(ros_graph: RosGraph) -> None:
     """realtime_priority above 0: each node has /dev/cpu_dma_latency open (its PM QoS request,
-    needle_core.cpu_latency) and says so; where the device may not be written, it warns and runs."""
+    needle_core.cpu_latency) and says so; where the device may not be written, it warns and runs.
+    With the kernel's RT throttling on, each warns of it too."""
     procs = [ros_graph.spawn(pkg, exe, params={"realtime_priority": 15}) for pkg, exe in NODES]
     writable = os.access(CPU_LATENCY_DEVICE, os.W_OK)
     said = "CPU wake-up latency 0 us requested" if writable else "CPU wake-up latency 0 us not requested"
+    runtime_us = rt_runtime_us()
+    throttled = _fifo_permitted() and runtime_us is not None and runtime_us >= 0
     for p in procs:
         wait_for(lambda: said in p.output(), timeout_s=30.0, what=f"{p.name} to report its wake-up latency")
         assert _holds(p.pid, CPU_LATENCY_DEVICE) == writable, (p.name, p.output())
+        # RT throttling on: each node says what it costs and how to lift it (logged right after)
+        if throttled:
+            wait_for(lambda: "kernel.sched_rt_runtime_us is" in p.output(), timeout_s=10.0,
+                     what=f"{p.name} to warn of RT throttling")
+        else:
+            assert "kernel.sched_rt_runtime_us is" not in p.output(), (p.name, p.output())
         assert p.alive(), p.output()
 
 

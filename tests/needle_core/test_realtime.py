@@ -159,3 +159,24 @@ def test_a_real_process_has_every_thread_on_sched_fifo_and_a_later_one_inherits_
         assert got["policies"] == [[os.SCHED_FIFO, 7]]
     else:
         assert "not applied" in got["message"] and got["policies"] == [[os.SCHED_OTHER, 0]]
+
+
+def test_the_kernels_rt_limit_is_read_from_its_file_and_none_when_unreadable(tmp_path: Path) -> None:
+    from needle_core.realtime import rt_runtime_us
+
+    f = tmp_path / "sched_rt_runtime_us"
+    for text, want in (("950000\n", 950000), ("-1\n", -1), ("junk", None)):
+        f.write_text(text)
+        assert rt_runtime_us(path=f) == want
+    assert rt_runtime_us(path=tmp_path / "missing") is None
+
+
+def test_the_throttling_warning_says_what_the_limit_keeps_back_and_how_to_lift_it() -> None:
+    from needle_core.realtime import throttling_warning
+
+    said = throttling_warning(950000)
+    assert said.startswith("kernel.sched_rt_runtime_us is 950000: the kernel keeps 50 ms of each 1 s")
+    assert "`sysctl kernel.sched_rt_runtime_us=-1`" in said
+    # 2 s periods, 0.9 s of them for real-time threads: 1.1 s kept back
+    assert "keeps 1100 ms of each 2 s" in throttling_warning(900000, 2_000_000)
+    assert throttling_warning(-1) == "" and throttling_warning(None) == ""
