@@ -58,6 +58,7 @@ __all__ = [
     "is_middleware_thread",
     "middleware_priority",
     "priority_problem",
+    "rt_period_us",
     "rt_runtime_us",
     "set_process_scheduling",
     "thread_policies",
@@ -93,12 +94,16 @@ RT_PERIOD_FILE = Path("/proc/sys/kernel/sched_rt_period_us")
 
 
 def rt_runtime_us(*, path: Path = RT_RUNTIME_FILE) -> int | None:
-    """``kernel.sched_rt_runtime_us`` (-1: real-time threads are never throttled), None if unreadable
-    (``path``: that file; :data:`RT_PERIOD_FILE` reads the period)."""
+    """``kernel.sched_rt_runtime_us`` (-1: real-time threads are never throttled), None if unreadable."""
     try:
         return int(path.read_text().strip())
     except (OSError, ValueError):
         return None
+
+
+def rt_period_us(*, path: Path = RT_PERIOD_FILE) -> int:
+    """``kernel.sched_rt_period_us``, the period the limit is counted over (1000000 if unreadable)."""
+    return rt_runtime_us(path=path) or 1_000_000
 
 
 def throttling_warning(runtime_us: int | None, period_us: int = 1_000_000) -> str:
@@ -244,14 +249,15 @@ def apply_at_start(priority: int, logger: _Logger) -> SchedulingResult | None:
     """A node's ``realtime_priority`` at start: 0 leaves the scheduling alone (None); else it is
     applied to every thread, the CPUs' wake-up latency is requested for as long as the process
     runs (:func:`needle_core.cpu_latency.request_cpu_latency`), and both outcomes are logged (a
-    refusal as a warning: the node runs on)."""
+    refusal as a warning: the node runs on); once on ``SCHED_FIFO``, a warning too while the
+    kernel throttles real-time threads (:func:`throttling_warning`)."""
     if priority == 0:
         return None
     result = set_process_scheduling(priority)
     (logger.info if result.applied else logger.warning)(result.message)
     latency = request_cpu_latency()
     (logger.info if latency.applied else logger.warning)(latency.message)
-    throttled = throttling_warning(rt_runtime_us(), rt_runtime_us(path=RT_PERIOD_FILE) or 1_000_000)
+    throttled = throttling_warning(rt_runtime_us(), rt_period_us())
     if throttled and result.applied:
         logger.warning(throttled)
     return result

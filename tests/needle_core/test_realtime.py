@@ -180,3 +180,12 @@ def test_the_throttling_warning_says_what_the_limit_keeps_back_and_how_to_lift_i
     # 2 s periods, 0.9 s of them for real-time threads: 1.1 s kept back
     assert "keeps 1100 ms of each 2 s" in throttling_warning(900000, 2_000_000)
     assert throttling_warning(-1) == "" and throttling_warning(None) == ""
+
+
+def test_the_period_of_the_limit_is_read_and_one_second_when_unreadable(tmp_path: Path) -> None:
+    from needle_core.realtime import rt_period_us
+
+    f = tmp_path / "sched_rt_period_us"
+    f.write_text("2000000\n")
+    assert rt_period_us(path=f) == 2_000_000
+    assert rt_period_us(path=tmp_path / "missing") == 1_000_000
