@@ -213,22 +213,21 @@ def _periods_lost(decisions_s: list[float], period_s: float, window: int = GRID_
     return max(0, round((min(late[-w:]) - min(late[:w])) / period_s))
 
 
-def _largest_gap(times_s: list[float], start_s: float, end_s: float) -> float:
-    """The longest stretch (s) of [start_s, end_s] with none of ``times_s`` in it: where a stage
-    of the loop fell silent (the tip poses a correction waits for; the corrections themselves)."""
-    inside = sorted(t for t in times_s if start_s <= t <= end_s)
-    edges = [start_s, *inside, end_s]
-    return max((b - a for a, b in zip(edges, edges[1:])), default=math.nan) if end_s > start_s else math.nan
-
-
 def _silences(times_s: list[float], start_s: float, end_s: float, over_s: float) -> list[tuple[float, float]]:
     """Every stretch (start, end) of [start_s, end_s] longer than ``over_s`` with none of
-    ``times_s`` in it, in order (the window's edges count as bounds, as in ``_largest_gap``)."""
+    ``times_s`` in it, in order (the window's edges count as bounds)."""
     if not end_s > start_s:
         return []
     inside = sorted(t for t in times_s if start_s <= t <= end_s)
     edges = [start_s, *inside, end_s]
     return [(a, b) for a, b in zip(edges, edges[1:]) if b - a > over_s]
+
+
+def _largest_gap(times_s: list[float], start_s: float, end_s: float) -> float:
+    """The longest stretch (s) of [start_s, end_s] with none of ``times_s`` in it (NaN for an
+    empty window): where a stage of the loop fell silent (the tip poses a correction waits for;
+    the corrections themselves)."""
+    return max((b - a for a, b in _silences(times_s, start_s, end_s, over_s=-math.inf)), default=math.nan)
 
 
 def _machine_figures(probe: dict[str, Any], silences: list[tuple[float, float]], origin_s: float) -> dict[str, Any]:
@@ -460,10 +459,14 @@ def _reach(loop: dict[str, Any]) -> tuple[bool, str]:
 
 
 @contextlib.contextmanager
-def _rt_throttling_off(path: Path = Path("/proc/sys/kernel/sched_rt_runtime_us")) -> Any:
+def _rt_throttling_off(path: Path | None = None) -> Any:
     """RT throttling off for the block (``kernel.sched_rt_runtime_us`` -1, as a machine dedicated
-    to a real-time loop runs), the machine's value restored after; yields what was done. Where
-    the setting may not be written, the block runs with the machine's value and says so."""
+    to a real-time loop runs; ``path``: needle_core.realtime.RT_RUNTIME_FILE), the machine's
+    value restored after; yields what was done. Where the setting may not be written, the block
+    runs with the machine's value and says so."""
+    from needle_core.realtime import RT_RUNTIME_FILE
+
+    path = RT_RUNTIME_FILE if path is None else path
     try:
         before = path.read_text().strip()
     except OSError as exc:

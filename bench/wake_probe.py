@@ -85,7 +85,16 @@ class WakeProbe:
 
     def __init__(self, *, period_s: float = PROBE_PERIOD_S, priority: int = PROBE_PRIORITY,
                  stall_s: float = STALL_S, cpus: list[int] | None = None) -> None:
-        self.period_s, self.priority, self.stall_s = period_s, priority, stall_s
+        """Raises ValueError naming the argument, its value and the limit."""
+        for name, value, ok, limit in (
+            ("period_s", period_s, isinstance(period_s, (int, float)) and 0.0005 <= period_s <= 1.0, "0.0005..1 s"),
+            ("priority", priority, isinstance(priority, int) and not isinstance(priority, bool) and 1 <= priority <= 99,
+             "an integer 1..99 (SCHED_FIFO)"),
+            ("stall_s", stall_s, isinstance(stall_s, (int, float)) and 0.0 < stall_s <= 10.0, "0..10 s, above 0"),
+        ):
+            if not ok:
+                raise ValueError(f"{name}: got {value!r}, expected {limit}")
+        self.period_s, self.priority, self.stall_s = float(period_s), priority, float(stall_s)
         self.cpus = sorted(os.sched_getaffinity(0)) if cpus is None else cpus
         self._procs: list[subprocess.Popen[str]] = []
         self.result: dict[str, Any] = {}

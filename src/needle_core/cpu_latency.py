@@ -6,7 +6,7 @@ leaving it takes its exit latency. On bare metal that is tens to hundreds of mic
 for the deep C-states; on a virtual machine an idle virtual CPU halts, the host takes it off
 its core, and it runs again when the host schedules it: milliseconds on a shared host. In the
 bench's real-time 200 Hz loop, a probe pinned to each CPU at ``SCHED_FIFO`` 90
-(bench/wake_probe.py) woke up to 25-35 ms late now and then, and each such stall cost the loop
+(bench/wake_probe.py) woke milliseconds late now and then, and each such stall cost the loop
 its periods (docs/reliability.md, "The machine's own wake-ups").
 
 Linux's answer is the PM QoS request of ``/dev/cpu_dma_latency``: a process that writes a

@@ -93,17 +93,21 @@ RT_PERIOD_FILE = Path("/proc/sys/kernel/sched_rt_period_us")
 """The period that limit is counted over (1000000 by default)."""
 
 
-def rt_runtime_us(*, path: Path = RT_RUNTIME_FILE) -> int | None:
-    """``kernel.sched_rt_runtime_us`` (-1: real-time threads are never throttled), None if unreadable."""
+def _read_int(path: Path) -> int | None:
     try:
         return int(path.read_text().strip())
     except (OSError, ValueError):
         return None
 
 
+def rt_runtime_us(*, path: Path = RT_RUNTIME_FILE) -> int | None:
+    """``kernel.sched_rt_runtime_us`` (-1: real-time threads are never throttled), None if unreadable."""
+    return _read_int(path)
+
+
 def rt_period_us(*, path: Path = RT_PERIOD_FILE) -> int:
     """``kernel.sched_rt_period_us``, the period the limit is counted over (1000000 if unreadable)."""
-    return rt_runtime_us(path=path) or 1_000_000
+    return _read_int(path) or 1_000_000
 
 
 def throttling_warning(runtime_us: int | None, period_us: int = 1_000_000) -> str:

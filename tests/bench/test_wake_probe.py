@@ -50,3 +50,14 @@ def test_a_live_probe_wakes_once_a_period_on_each_cpu_or_says_why_not() -> None:
         assert 0.5 * run_s / period_s <= cpu["wakes"] <= whole_s / period_s + 1
         assert cpu["late_max_ms"] >= 0.0 and cpu["late_p99_ms"] <= cpu["late_max_ms"]
     assert got["late_max_ms"] == max(c["late_max_ms"] for c in got["per_cpu"])
+
+
+def test_a_probe_with_arguments_out_of_range_is_refused_naming_the_argument_and_the_limit() -> None:
+    import pytest
+
+    for kwargs, said in (({"period_s": 0.0}, r"period_s: got 0\.0, expected 0\.0005\.\.1 s"),
+                         ({"priority": 100}, r"priority: got 100, expected an integer 1\.\.99"),
+                         ({"priority": True}, r"priority: got True"),
+                         ({"stall_s": -1.0}, r"stall_s: got -1\.0, expected 0\.\.10 s, above 0")):
+        with pytest.raises(ValueError, match=said):
+            wake_probe.WakeProbe(**kwargs)
